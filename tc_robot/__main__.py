@@ -1,0 +1,3 @@
+from tc_robot.cli import main
+
+raise SystemExit(main())
