@@ -1,0 +1,64 @@
+"""The cable as the localizer sees it: taut over the obstacles the robot has found, to the pose estimate.
+
+The planner keeps a conservative model (every cell not known free blocks the cable), which is right
+for deciding whether a move is safe but wrong for predicting what the reel reads: in an open room
+the real cable runs straight across cells the robot has not sensed yet. For the payout measurement
+the cable is wrapped only over cells known to be obstacles, and moved with the pose estimate
+every frame, so wrap and unwrap happen where the robot really is, not where the planner's cell is.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from tc_robot.core.cable import Cable
+from tc_robot.core.grid import OBSTACLE, KnownGrid
+
+Point = tuple[float, float]
+PAD = 4  # cells of assumed-free margin around the known window (outside the array blocks)
+
+
+class EstimatedCable:
+    def __init__(self, grid: KnownGrid) -> None:
+        self.grid = grid
+        self._obstacles = -1
+        self._window: tuple | None = None
+        self.cable = Cable(grid.base)
+        self.rebuilds = 0
+
+    def _refresh(self) -> None:
+        g = self.grid
+        n = g.count(OBSTACLE)
+        lo, cols, rows = g.window(pad=PAD)
+        if n == self._obstacles and self._window is not None:
+            wlo, wc, wr = self._window
+            inside = wlo[0] <= lo[0] + 1 and wlo[1] <= lo[1] + 1
+            inside = inside and wlo[0] + wc >= lo[0] + cols - 1 and wlo[1] + wr >= lo[1] + rows - 1
+            if inside:
+                return
+        # Rebuild over the new obstacle set, replaying the old cable's points: they lie in space
+        # the robot has covered, which no newly found obstacle overlaps, so the homotopy is kept.
+        lo, cols, rows = g.window(pad=2 * PAD)
+        blocked = np.asarray(g.states_in(lo, cols, rows) == OBSTACLE)
+        old = self.cable.points()
+        cab = Cable.from_cells(g.base, blocked, g.window_origin(lo), g.cell_size)
+        for p in old[1:]:
+            cab.move_to(p)
+        self.cable = cab
+        self._obstacles = n
+        self._window = (lo, cols, rows)
+        self.rebuilds += 1
+
+    def move_to(self, p: Point) -> None:
+        self._refresh()
+        self.cable.move_to(p)
+
+    def corners(self) -> list[Point]:
+        """S and the wrap corners, in order (the robot end left off)."""
+        return list(self.cable.anchors)
+
+    def points(self) -> list[Point]:
+        return self.cable.points()
+
+    def length(self) -> float:
+        return self.cable.length()

@@ -1,0 +1,753 @@
+"""The daemon's brain: bytes and times in, commands and flight-recorder records out. Pure.
+
+Everything that decides anything lives here: stream parsing, localization, cell tracking, the
+planner, the motion executor and the safety supervisor. The asyncio shell (and the fast virtual
+clock loop, and replay) only move bytes and times in and commands out, so the same inputs always
+give the same commands: a field log replays exactly.
+
+Inputs: `start(t)`, `on_oi_rx(data, t)`, `on_tether_rx(data, t)`, `on_timer(t)`, `stop(t, reason)`.
+Each returns the command bytes to write to the robot, in order. `drain_records()` hands the
+flight recorder what happened, as (topic, t, payload) triples.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from tc_robot.config import RunConfig
+from tc_robot.core import foxglove
+from tc_robot.core.cable_estimate import EstimatedCable
+from tc_robot.core.calibration import Calibration
+from tc_robot.core.ekf import Localizer
+from tc_robot.core.grid import FREE, NEIGHBOURS, OBSTACLE
+from tc_robot.core.motion import MotionConfig, MotionExecutor, wrap_angle
+from tc_robot.core.oi import commands as cmd
+from tc_robot.core.oi.frames import SensorFrame
+from tc_robot.core.oi.stream import StreamParser
+from tc_robot.core.planner.base import Action, make_planner
+from tc_robot.core.profiles import Profile
+from tc_robot.core.sensing import SensorGeometry, classify_neighbour, create2_light_bumper, sensors_for
+from tc_robot.core.tether_proto import TetherParser, TetherReading
+
+Cell = tuple[int, int]
+Point = tuple[float, float]
+Record = tuple[str, float, dict[str, Any]]
+
+OI_MODES = ("off", "passive", "safe", "full")
+SETTLE_FRAMES = 3  # frames to wait after stopping before reading the light bumper
+READ_FRAMES = 3  # frames averaged per look
+BACKOFF_M = 0.04
+ARRIVAL_BUMP_M = 0.05  # a bump this close to the next cell's centre means we are in that cell
+STATUS_PERIOD_S = 1.0
+GRID_PERIOD_S = 1.0
+POSE_PERIOD_S = 0.1
+FUSE_MOVE_M = 0.01  # fuse a reel reading after this much motion ...
+FUSE_TURN_RAD = 0.03  # ... or this much turning ...
+FUSE_IDLE_S = 1.0  # ... or this long standing still  # /ekf/state and /odom at 10 Hz; /ekf/pose every frame
+
+
+@dataclass
+class _Look:
+    """One neighbour the robot still has to look at from its current cell."""
+
+    cell: Cell
+    direction: float  # world angle from the current cell centre to the neighbour
+
+
+@dataclass
+class ControllerState:
+    phase: str = "connecting"  # connecting, sensing, moving, backoff, hold, done, stopped
+    reason: str = ""
+    mode: str = "unknown"
+    hold_reason: str = ""
+    aborting: str = ""  # why coverage was abandoned (low battery, time), "" while covering
+    frames: int = 0
+    last_frame_t: float | None = None
+    last_tether_t: float | None = None
+    stalled: bool = False
+    payout_m: float = 0.0
+    tether_status: str = "OK"
+    wheels: tuple[int, int] = (0, 0)
+    events: int = 0
+    bumps: int = 0
+    replans: int = 0
+
+
+@dataclass
+class Controller:
+    profile: Profile
+    calibration: Calibration
+    config: RunConfig
+    log_level_info: bool = True
+    state: ControllerState = field(default_factory=ControllerState)
+
+    def __post_init__(self) -> None:
+        p, cfg = self.profile, self.config
+        self.D = cfg.cell_size_m
+        self.L = cfg.cable_length_m
+        self.base: Point = cfg.base
+        self.parser = StreamParser(expected_ids=p.stream_packets)
+        self.tether_parser = TetherParser(p.tether.bearing_ticks_per_rev or None)
+        self.localizer = Localizer(
+            p, self.calibration, self.base, cfg.heading_rad, use_payout=True, use_bearing=cfg.use_bearing
+        )
+        self.planner = make_planner(cfg.planner, self.base, self.D, self.L, margin=cfg.cable_margin_m)
+        self.cable = EstimatedCable(self.planner.grid)
+        self.motion = MotionExecutor(
+            wheel_base_m=p.wheel_base_m,
+            max_wheel_mm_s=min(p.max_wheel_speed_mm_s, 500),
+            config=MotionConfig(cruise_mm_s=cfg.cruise_mm_s),
+        )
+        self.sensors: SensorGeometry | None = (
+            create2_light_bumper(min(p.robot_diameter_m, 0.96 * self.D) / 2) if p.has_light_bumper else None
+        )
+        self.cell: Cell = (0, 0)  # planner cells are relative to S
+        self.action: Action | None = None
+        self._path_cells: list[Cell] = []
+        self._looks: list[_Look] = []
+        self._look_wait = 0
+        self._look_signals: list[tuple[int, ...]] = []
+        self._looking: _Look | None = None
+        self._sensed: dict[Cell, int] = {}
+        self._records: list[Record] = []
+        self._hazard_since: float | None = None
+        self._hazard_clear_since: float | None = None
+        self._safe_requested_t: float | None = None
+        self._last_resync_t: float = -math.inf
+        self._last_status_t = -math.inf
+        self._last_grid_t = -math.inf
+        self._last_pose_t = -math.inf
+        self._last_frame: SensorFrame | None = None
+        self._t0: float | None = None
+        self._started = False
+        self._initial_sense_done = False
+        self._stop_sent = False
+        self._last_cmd_wheels: tuple[int, int] | None = None
+        self._payout_hold = False
+        self._held_phase = "sensing"
+        self._bump_cell: Cell | None = None
+        self._bumps_here = 0
+        self._after_backoff = "next"  # after a back-off: "next" action, "return" to centre, "sense"
+        self._frame_t: float | None = None
+        self._fused_at: tuple[float, float, float, float] | None = None
+        self._vel = (0.0, 0.0, 0.0)  # from odometry: to bring the pose to a reel reading's time
+
+    # ------------------------------------------------------------------ inputs
+    def start(self, t: float) -> list[bytes]:
+        self._t0 = t
+        self._log(t, 2, f"start: profile {self.profile.name}, D={self.D} m, L={self.L} m, planner {self.config.planner}")
+        self._emit_events(t, self.planner.start())
+        self._started = True
+        # Passive first (Start), then Safe: Safe keeps the firmware's cliff and wheel-drop stops,
+        # which Full would switch off. Then the stream that everything else runs on.
+        return [cmd.start(), cmd.safe(), cmd.stream(list(self.profile.stream_packets))]
+
+    def on_oi_rx(self, data: bytes, t: float) -> list[bytes]:
+        out: list[bytes] = []
+        for frame in self.parser.feed(data, t):
+            out += self._on_frame(frame, t)
+        return out
+
+    def on_tether_rx(self, data: bytes, t: float) -> list[bytes]:
+        out: list[bytes] = []
+        for reading in self.tether_parser.feed(data, t):
+            out += self._on_tether(reading, t)
+        return out
+
+    def on_timer(self, t: float) -> list[bytes]:
+        s = self.state
+        out: list[bytes] = []
+        if s.phase in ("done", "stopped"):
+            return out
+        cfg = self.config.safety
+        last = s.last_frame_t if s.last_frame_t is not None else self._t0
+        if last is not None and t - last > cfg.frame_timeout_s:
+            if not s.stalled:
+                s.stalled = True
+                self._log(t, 3, f"no valid stream frame for {1000 * (t - last):.0f} ms: wheels stopped, re-syncing")
+                self._emit(t, "/planner/event", {"kind": "safety", "what": "stream_stall"})
+            out += self._wheels(t, (0, 0), "stream stall")
+            if t - self._last_resync_t >= cfg.resync_interval_s:
+                self._last_resync_t = t
+                # A robot that lost power or was reset sits in Off and ignores Stream: Start
+                # wakes the OI (to Passive) without driving anything; Safe follows only once a
+                # frame shows no hazard (see _check_mode).
+                out += [cmd.start(), cmd.stream(list(self.profile.stream_packets))]
+        lt = s.last_tether_t if s.last_tether_t is not None else self._t0
+        if lt is not None and t - lt > cfg.tether_timeout_s and s.phase in ("moving", "sensing", "backoff"):
+            # The reel is a safety input (it is what says the cable is near L): no reel, no motion.
+            self._log(t, 3, f"no tether reading for {t - lt:.2f} s: wheels stopped")
+            self._enter_hold(t, "tether silent")
+            out += self._wheels(t, (0, 0), "tether silent")
+        if self._started and self._t0 is not None and t - self._t0 > self.config.max_run_s and not s.aborting:
+            self._abort(t, "run time limit")
+        if t - self._last_status_t >= STATUS_PERIOD_S:
+            self._last_status_t = t
+            self._emit(t, "/status", self.status(t))
+        return out
+
+    def stop(self, t: float, reason: str) -> list[bytes]:
+        """Wheels off, stream off, robot left in Passive. Safe to call more than once."""
+        s = self.state
+        if s.phase != "stopped":
+            self._log(t, 2, f"stop: {reason}")
+        s.phase = "stopped"
+        s.reason = reason
+        self.motion.cancel()
+        s.wheels = (0, 0)
+        self._emit(t, "/cmd/motion", {"right_mm_s": 0, "left_mm_s": 0, "reason": reason})
+        self._emit(t, "/status", self.status(t))
+        return stop_commands()
+
+    # ------------------------------------------------------------------ state
+    @property
+    def done(self) -> bool:
+        return self.state.phase in ("done", "stopped")
+
+    def drain_records(self) -> list[Record]:
+        r, self._records = self._records, []
+        return r
+
+    def status(self, t: float) -> dict[str, Any]:
+        g = self.planner.grid
+        covered = g.count(3)
+        known_free = covered + g.count(FREE)
+        x, y, th = self.localizer.pose
+        return {
+            "state": self.state.phase,
+            "mode": self.state.mode,
+            "coverage_cells": covered,
+            "cells_covered": covered,
+            "cells_known": known_free,
+            "coverage": covered / known_free if known_free else 0.0,
+            "payout_m": round(self.state.payout_m, 4),
+            "sigma_xy_m": round(self.localizer.sigma_xy, 4),
+            "pose": [round(x, 4), round(y, 4), round(th, 4)],
+            "frames": self.parser.stats.frames,
+            "bad_checksums": self.parser.stats.bad_checksums,
+            "resyncs": self.parser.stats.resyncs,
+            "bumps": self.state.bumps,
+            "hold": self.state.hold_reason,
+            "aborting": self.state.aborting,
+        }
+
+    # ------------------------------------------------------------------ frames
+    def _on_frame(self, f: SensorFrame, t: float) -> list[bytes]:
+        s = self.state
+        out: list[bytes] = []
+        if s.stalled:
+            s.stalled = False
+            self._log(t, 2, "stream back")
+        s.frames += 1
+        s.last_frame_t = t
+        self._last_frame = f
+        self._emit(t, "/oi/sensors", {"offset": f.offset, "packets": {str(k): v for k, v in f.values.items()}})
+        dr0 = self.localizer.odometry_only_pose
+        self.localizer.on_odometry(f.values, t)
+        dr1 = self.localizer.odometry_only_pose
+        if self._frame_t is not None and t > self._frame_t:
+            dt = t - self._frame_t
+            self._vel = ((dr1[0] - dr0[0]) / dt, (dr1[1] - dr0[1]) / dt, wrap_angle(dr1[2] - dr0[2]) / dt)
+        self._frame_t = t
+        self._emit_pose(t)
+        if s.phase in ("done", "stopped"):
+            return out
+        out += self._check_mode(f, t)
+        if s.phase == "hold":
+            return out
+        out += self._check_battery(f, t)
+        if s.phase == "connecting":
+            if s.mode in ("safe", "full"):
+                s.phase = "sensing"
+                self._begin_sensing(t)
+            return out
+        if self._bumped(f) and s.phase == "moving":
+            return out + self._on_bump(t, f)
+        if s.phase == "sensing":
+            out += self._sense_step(f, t)
+        elif s.phase in ("moving", "backoff"):
+            out += self._move_step(t)
+        return out
+
+    def _check_mode(self, f: SensorFrame, t: float) -> list[bytes]:
+        s = self.state
+        raw = f.oi_mode_raw
+        out: list[bytes] = []
+        if raw is not None:
+            m = raw - 1 if self.profile.quirks.mode_off_by_one else raw
+            s.mode = OI_MODES[m] if 0 <= m < 4 else f"invalid({raw})"
+        hazard = _hazard(f)
+        cfg = self.config.safety
+        if hazard:
+            self._hazard_clear_since = None
+            if s.phase != "hold" or s.hold_reason != hazard:
+                self._log(t, 3, f"{hazard}: wheels stopped, waiting for a safe state")
+                self._emit(t, "/planner/event", {"kind": "safety", "what": hazard})
+                self._enter_hold(t, hazard)
+                if hazard == "cliff" and s.phase == "hold":
+                    self._mark_ahead_blocked(t, "cliff")
+            out += self._wheels(t, (0, 0), hazard)
+            return out
+        if s.phase == "connecting":
+            if s.mode == "passive" and (self._safe_requested_t is None or t - self._safe_requested_t > 0.5):
+                self._safe_requested_t = t
+                out.append(cmd.safe())
+            return out
+        if s.mode == "passive" and s.phase not in ("hold",):
+            # The firmware dropped to Passive on its own (charger, a hazard we did not see, a
+            # user's button): do not force Safe straight back; hold and see.
+            self._log(t, 3, "robot dropped to Passive: holding")
+            self._enter_hold(t, "passive")
+            return out + self._wheels(t, (0, 0), "passive")
+        if s.phase == "hold" and s.hold_reason == "tether silent":
+            lt = s.last_tether_t
+            if lt is not None and t - lt < cfg.tether_timeout_s / 2:
+                self._log(t, 2, "tether readings back: resuming")
+                s.hold_reason = ""
+                self._resume(t)
+            return out
+        if s.phase == "hold":
+            if self._hazard_clear_since is None:
+                self._hazard_clear_since = t
+            if t - self._hazard_clear_since < cfg.hazard_clear_s:
+                return out
+            if s.mode == "passive":
+                if self._safe_requested_t is None or t - self._safe_requested_t > 1.0:
+                    self._safe_requested_t = t
+                    self._log(t, 2, "hazard clear: asking for Safe again")
+                    out.append(cmd.safe())
+                return out
+            if s.mode in ("safe", "full"):
+                self._log(t, 2, f"resuming after {s.hold_reason}")
+                s.hold_reason = ""
+                self._resume(t)
+        return out
+
+    def _enter_hold(self, t: float, why: str) -> None:
+        s = self.state
+        if s.phase != "hold":
+            self._held_phase = s.phase
+        s.phase = "hold"
+        s.hold_reason = why
+        self.motion.cancel()
+
+    def _resume(self, t: float) -> None:
+        s = self.state
+        s.replans += 1
+        prev = getattr(self, "_held_phase", "sensing")
+        if prev == "connecting":
+            s.phase = "sensing"
+            self._begin_sensing(t)
+            return
+        # Go back to the centre of the cell we are in, then carry on with a fresh plan.
+        self.action = None
+        self._path_cells = []
+        s.phase = "backoff"
+        self.motion.follow([self._centre(self.cell)])
+
+    def _check_battery(self, f: SensorFrame, t: float) -> list[bytes]:
+        charge, cap = f.battery_charge_mah, f.battery_capacity_mah
+        if charge is None or not cap or self.state.aborting:
+            return []
+        if charge / cap < self.config.safety.low_battery_fraction:
+            self._abort(t, f"low battery ({charge}/{cap} mAh)")
+        return []
+
+    def _abort(self, t: float, why: str) -> None:
+        s = self.state
+        s.aborting = why
+        self._log(t, 3, f"abandoning coverage: {why}; retreating to S along the cable")
+        self._emit(t, "/planner/event", {"kind": "abort", "why": why})
+        if s.phase in ("moving", "sensing"):
+            self.motion.cancel()
+            self._looks = []
+            self._looking = None
+            s.phase = "backoff"
+            self.action = None
+            self.motion.follow([self._centre(self.cell)])
+
+    # ------------------------------------------------------------------ sensing
+    def _begin_sensing(self, t: float) -> None:
+        """Look at every neighbour of the current cell the planner does not know yet."""
+        g = self.planner.grid
+        cx, cy = self.cell
+        self._looks = []
+        self._sensed = {}
+        for dx, dy in NEIGHBOURS:
+            nb = (cx + dx, cy + dy)
+            st = g.state(nb)
+            if st in (OBSTACLE,) or st == 3 or st == FREE:
+                continue
+            self._looks.append(_Look(nb, math.atan2(dy, dx)))
+        self._looking = None
+        if self.sensors is None:
+            # Touch sensing (Create 1): assume free; a bump on the way in will say otherwise.
+            for lk in self._looks:
+                self._sensed[lk.cell] = FREE
+            self._looks = []
+        self.state.phase = "sensing"
+
+    def _sense_step(self, f: SensorFrame, t: float) -> list[bytes]:
+        assert self.state.phase == "sensing"
+        x, y, th = self.localizer.pose
+        geom = self.sensors
+        if self._looking is None:
+            if not self._looks:
+                return self._finish_sensing(t)
+            # Pick the neighbour a sensor already points at; otherwise turn to face the first.
+            for lk in self._looks:
+                if geom is not None and sensors_for(geom, th, lk.direction):
+                    self._looking = lk
+                    break
+            if self._looking is None:
+                lk = self._looks[0]
+                self._looking = lk
+                self.motion.turn_to(lk.direction)
+            self._look_wait = SETTLE_FRAMES
+            self._look_signals = []
+        if not self.motion.idle:
+            wheels, _ = self.motion.step(x, y, th)
+            if self.motion.idle:
+                wheels = (0, 0)
+            return self._wheels(t, wheels, "turn to look")
+        out = self._wheels(t, (0, 0), "look")
+        if self._look_wait > 0:
+            self._look_wait -= 1
+            return out
+        sig = f.light_bump_signals
+        if sig is not None:
+            self._look_signals.append(sig)
+        if len(self._look_signals) < READ_FRAMES:
+            return out
+        lk = self._looking
+        self._looking = None
+        self._looks.remove(lk)
+        assert geom is not None
+        sensors = sensors_for(geom, th, lk.direction)
+        avg = [sum(s[i] for s in self._look_signals) / len(self._look_signals) for i in range(6)]
+        readings = [(sn, avg[sn.packet - 46]) for sn in sensors]
+        lo = self._cell_lo(lk.cell)
+        verdict = classify_neighbour(geom, (x, y, th), lo, self.D, readings) if readings else None
+        if verdict is None:
+            # The sensors that see it do not decide: face it squarely and look again.
+            if not sensors or abs(wrap_angle(lk.direction - th)) > 0.05:
+                self._looks.insert(0, lk)
+                self._looking = lk
+                self.motion.turn_to(lk.direction)
+                self._look_wait = SETTLE_FRAMES
+                self._look_signals = []
+                return out
+            verdict = "free"
+        self._sensed[lk.cell] = OBSTACLE if verdict == "obstacle" else FREE
+        self._emit(
+            t, "/planner/event", {"kind": "look", "cell": list(lk.cell), "verdict": verdict, "signals": avg}
+        )
+        return out
+
+    def _finish_sensing(self, t: float) -> list[bytes]:
+        sensed = dict(self._sensed)
+        self._sensed = {}
+        self._emit_events(t, self.planner.on_arrival(self.cell, sensed))
+        self._emit_grid(t, force=True)
+        return self._next_action(t)
+
+    # ------------------------------------------------------------------ moving
+    def _next_action(self, t: float) -> list[bytes]:
+        s = self.state
+        if s.aborting:
+            act = self._retreat_action()
+        else:
+            act = self.planner.next_action()
+        self._emit_events(t, self.planner.pop_events() if hasattr(self.planner, "pop_events") else [])
+        if act is None:
+            return self._finish(t)
+        self.action = act
+        self._path_cells = list(act.path)
+        self._emit(t, "/planner/event", {"kind": "action", **act.to_dict()})
+        s.phase = "moving"
+        self.motion.follow([self._centre(c) for c in act.path])
+        return self._move_step(t)
+
+    def _retreat_action(self) -> Action | None:
+        fn: Callable[[], Action | None] | None = getattr(self.planner, "retreat_action", None)
+        if fn is not None:
+            return fn()
+        return None
+
+    def _move_step(self, t: float) -> list[bytes]:
+        s = self.state
+        x, y, th = self.localizer.pose
+        before = self.motion.passed
+        wheels, arrived = self.motion.step(x, y, th)
+        if s.phase == "moving":
+            for _ in range(self.motion.passed - before):
+                if not self._path_cells:
+                    break
+                c = self._path_cells.pop(0)
+                self.cell = c
+                if self._path_cells:
+                    self._emit_events(t, self.planner.on_arrival(c, {}))
+        wheels = self._limit_payout(t, wheels)
+        out = self._wheels(t, wheels, s.phase)
+        if arrived:
+            out = self._wheels(t, (0, 0), "arrived")
+            if s.phase == "backoff":
+                after, self._after_backoff = self._after_backoff, "next"
+                if after == "return":
+                    self.motion.follow([self._centre(self.cell)])
+                    return out
+                if after == "sense":
+                    self._begin_sensing(t)
+                    return out
+                s.phase = "moving"
+                out += self._next_action(t)
+            else:
+                self.action = None
+                self._begin_sensing(t)
+        return out
+
+    def _limit_payout(self, t: float, wheels: tuple[int, int]) -> tuple[int, int]:
+        """Near L, or while the reel reports over-tension, refuse motion that pays out more cable."""
+        s = self.state
+        near = s.payout_m >= self.L - self.config.safety.payout_stop_margin_m or s.tether_status == "OVER"
+        if not near:
+            self._payout_hold = False
+            return wheels
+        anchor = self.cable.corners()[-1]
+        x, y, th = self.localizer.pose
+        ux, uy = x - anchor[0], y - anchor[1]
+        v = 0.5 * (wheels[0] + wheels[1])
+        if v * (ux * math.cos(th) + uy * math.sin(th)) <= 0.0:
+            return wheels
+        if not self._payout_hold:
+            self._payout_hold = True
+            self._log(t, 3, f"payout {s.payout_m:.3f} m near L = {self.L} m: forward motion stopped")
+            self._emit(t, "/planner/event", {"kind": "safety", "what": "payout_limit", "payout_m": s.payout_m})
+        return (0, 0) if wheels[0] * wheels[1] >= 0 else wheels
+
+    def _bumped(self, f: SensorFrame) -> bool:
+        return bool(f.bump_left or f.bump_right)
+
+    def _on_bump(self, t: float, f: SensorFrame) -> list[bytes]:
+        """Stop; mark the cell the bumper hit if it is the one we were driving into; recover.
+
+        A bump on one side only while passing a known obstacle or wall is a graze (the pose is a
+        centimetre off), not news about the next cell: the robot recovers and tries again.
+        """
+        s = self.state
+        s.bumps += 1
+        out = self._wheels(t, (0, 0), "bump")
+        x, y, th = self.localizer.pose
+        left, right = bool(f.bump_left), bool(f.bump_right)
+        contact = 0.0 if left == right else (math.radians(50) if left else -math.radians(50))
+        a = th + contact
+        # The neighbour of our cell that lies in the direction of the contact.
+        k = round(a / (math.pi / 2)) % 4
+        dx, dy = ((1, 0), (0, 1), (-1, 0), (0, -1))[k]
+        hit = (self.cell[0] + dx, self.cell[1] + dy)
+        nxt = self._path_cells[0] if self._path_cells else None
+        front = left == right
+        self._bumps_here = self._bumps_here + 1 if self._bump_cell == self.cell else 1
+        self._bump_cell = self.cell
+        if nxt is not None and math.dist((x, y), self._centre(nxt)) < ARRIVAL_BUMP_M:
+            # Touched the wall beyond the target (the estimate is a centimetre off): the robot is
+            # in the cell; back off a little and carry on as if it had stopped on the centre.
+            self._log(t, 2, f"bump on arrival in {nxt}: treated as arrived")
+            self._path_cells.pop(0)
+            self.cell = nxt
+            if self._path_cells:
+                self._emit_events(t, self.planner.on_arrival(nxt, {}))
+            self.action = None
+            self._path_cells = []
+            s.phase = "backoff"
+            self._after_backoff = "sense"
+            self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
+            return out
+        if nxt is not None and nxt != self.cell and (hit == nxt or self._bumps_here >= 3):
+            self._log(t, 3, f"bump moving from {self.cell} to {nxt}: marked blocked, backing off, replanning")
+            self._emit_events(t, self.planner.on_blocked(self.cell, nxt))
+        else:
+            side = "front" if front else ("left" if left else "right")
+            self._log(t, 3, f"{side} bump near {hit} moving from {self.cell}: recovering, then retrying")
+        self.action = None
+        self._path_cells = []
+        s.phase = "backoff"
+        centre = self._centre(self.cell)
+        if math.dist((x, y), centre) < BACKOFF_M and front:
+            # Bumped at the centre (the obstacle reaches into our cell's edge): still back away a
+            # little so the bumper releases, then return.
+            self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
+            self._after_backoff = "return"
+        else:
+            # A front bump backs straight out; a side graze turns towards the centre first, since
+            # reversing would drag the bumper along the wall.
+            self.motion.follow([centre], reverse_ok=front)
+        return out
+
+    def _mark_ahead_blocked(self, t: float, why: str) -> None:
+        if self._path_cells:
+            blocked = self._path_cells[0]
+            self._emit_events(t, self.planner.on_blocked(self.cell, blocked))
+            self._path_cells = []
+            self.action = None
+
+    def _finish(self, t: float) -> list[bytes]:
+        s = self.state
+        self._log(t, 2, "coverage finished: at S with the cable retracted" if not s.aborting else "retreat finished")
+        self._emit_grid(t, force=True)
+        s.phase = "done"
+        s.reason = "aborted: " + s.aborting if s.aborting else "complete"
+        self._emit(t, "/status", self.status(t))
+        self.motion.cancel()
+        s.wheels = (0, 0)
+        self._emit(t, "/cmd/motion", {"right_mm_s": 0, "left_mm_s": 0, "reason": "done"})
+        return stop_commands()
+
+    # ------------------------------------------------------------------ tether
+    def _on_tether(self, r: TetherReading, t: float) -> list[bytes]:
+        s = self.state
+        s.last_tether_t = t
+        cal = self.calibration
+        mpt = cal.reel_metres_per_tick or 1.0 / self.profile.tether.ticks_per_metre
+        payout = r.payout_ticks * mpt
+        s.payout_m = payout
+        s.tether_status = r.status
+        bearing = None
+        if r.bearing_ticks is not None and self.profile.tether.bearing_ticks_per_rev:
+            bearing = wrap_angle(
+                2 * math.pi * r.bearing_ticks / self.profile.tether.bearing_ticks_per_rev + cal.bearing_offset_rad
+            )
+        self._emit(
+            t, "/tether/reading", {"seq": r.seq, "payout_m": payout, "bearing_rad": bearing, "status": r.status}
+        )
+        if not self._reel_worth_fusing(t):
+            return []
+        x, y, _ = self.localizer.pose
+        self.cable.move_to((x, y))
+        pts = self.cable.corners()
+        # The reel samples between stream frames; the estimate is at the last frame. Move the
+        # measurement back to the estimate's time by the motion since (at 0.25 m/s a 15 ms
+        # offset is ~4 mm, and a consistent bias of that size bends the heading estimate).
+        dz, db = self._measurement_lead(t, pts[-1])
+        res = self.localizer.on_payout(payout - dz, pts, t)
+        if bearing is not None and self.config.use_bearing:
+            self.localizer.on_bearing(wrap_angle(bearing - db), pts[-1], t)
+        if not res.accepted and res.reason == "gated":
+            h = self.localizer.health
+            if h.consecutive_rejected_payout in (10, 100, 1000):
+                self._log(t, 3, f"payout rejected {h.consecutive_rejected_payout} times in a row: snag?")
+        return []
+
+    def _reel_worth_fusing(self, t: float) -> bool:
+        """Fuse a reel reading only after the robot moved (or now and then while it stands).
+
+        The reel's ticks are quantised: a parked robot reads the same few ticks fifty times a
+        second, and fusing each as if its error were independent drags the estimate onto the
+        quantisation error and, through the cross-covariances, bends the heading.
+        """
+        od = self.localizer.odometry_only_pose
+        last = self._fused_at
+        if last is not None:
+            lt, lx, ly, lth = last
+            if (
+                math.hypot(od[0] - lx, od[1] - ly) < FUSE_MOVE_M
+                and abs(wrap_angle(od[2] - lth)) < FUSE_TURN_RAD
+                and t - lt < FUSE_IDLE_S
+            ):
+                return False
+        self._fused_at = (t, od[0], od[1], od[2])
+        return True
+
+    def _measurement_lead(self, t: float, corner: Point) -> tuple[float, float]:
+        """How much payout and bearing change between the last frame and t, by the odometry's motion."""
+        if self._frame_t is None or t <= self._frame_t:
+            return 0.0, 0.0
+        dt = min(t - self._frame_t, 0.05)
+        x, y, th = self.localizer.pose
+        vx, vy, w = self._vel
+        x2, y2, th2 = x + vx * dt, y + vy * dt, th + w * dt
+        r1 = math.hypot(x - corner[0], y - corner[1])
+        r2 = math.hypot(x2 - corner[0], y2 - corner[1])
+        b1 = math.atan2(corner[1] - y, corner[0] - x) - th
+        b2 = math.atan2(corner[1] - y2, corner[0] - x2) - th2
+        return r2 - r1, wrap_angle(b2 - b1)
+
+    # ------------------------------------------------------------------ output helpers
+    def _wheels(self, t: float, wheels: tuple[int, int], reason: str) -> list[bytes]:
+        s = self.state
+        s.wheels = wheels
+        if wheels == self._last_cmd_wheels and s.frames % 10:
+            return []  # unchanged: re-sent every 10th frame only, so a lost byte heals
+        changed = wheels != self._last_cmd_wheels
+        self._last_cmd_wheels = wheels
+        if changed:
+            self._emit(t, "/cmd/motion", {"right_mm_s": wheels[0], "left_mm_s": wheels[1], "reason": reason})
+        return [cmd.drive_direct(wheels[0], wheels[1])]
+
+    def _centre(self, c: Cell) -> Point:
+        return (self.base[0] + c[0] * self.D, self.base[1] + c[1] * self.D)
+
+    def _cell_lo(self, c: Cell) -> Point:
+        cx, cy = self._centre(c)
+        return (cx - self.D / 2, cy - self.D / 2)
+
+    def _emit(self, t: float, topic: str, payload: dict[str, Any]) -> None:
+        self._records.append((topic, t, {"t": t, **payload}))
+
+    def _emit_events(self, t: float, events: list) -> None:
+        for e in events or []:
+            self.state.events += 1
+            d = e.to_dict() if hasattr(e, "to_dict") else dict(e)
+            self._emit(t, "/planner/event", d)
+
+    def _log(self, t: float, level: int, message: str) -> None:
+        self._records.append(("/log", t, foxglove.log(t, level, message, "tc_robot.controller")))
+
+    def _emit_pose(self, t: float) -> None:
+        x, y, th = self.localizer.pose
+        self._records.append(("/ekf/pose", t, foxglove.pose_in_frame(t, x, y, th)))
+        if t - self._last_pose_t >= POSE_PERIOD_S:
+            self._last_pose_t = t
+            h = self.localizer.health
+            ox, oy, oth = self.localizer.odometry_only_pose
+            self._records.append(("/odom", t, foxglove.pose_in_frame(t, ox, oy, oth)))
+            self._emit(
+                t,
+                "/ekf/state",
+                {
+                    "x": x,
+                    "y": y,
+                    "theta": th,
+                    "cov": self.localizer.cov.tolist(),
+                    "sigma_xy": self.localizer.sigma_xy,
+                    "nis": None if math.isnan(h.nis_last) else h.nis_last,
+                    "accepted_payout": h.accepted_payout,
+                    "rejected_total": h.rejected_payout + h.rejected_bearing,
+                },
+            )
+            self._emit_grid(t)
+
+    def _emit_grid(self, t: float, force: bool = False) -> None:
+        if not force and t - self._last_grid_t < GRID_PERIOD_S:
+            return
+        self._last_grid_t = t
+        states, origin = self.planner.grid.to_array()
+        self._records.append(("/grid", t, foxglove.grid(t, states, origin, self.D)))
+        pts = [list(p) for p in self.cable.points()]
+        self._emit(t, "/cable", {"points": pts, "length_m": self.cable.length()})
+
+
+def _hazard(f: SensorFrame) -> str:
+    if f.wheel_drop_left or f.wheel_drop_right or f.caster_drop:
+        return "wheel drop"
+    if f.cliff_left or f.cliff_front_left or f.cliff_front_right or f.cliff_right:
+        return "cliff"
+    return ""
+
+
+def stop_commands() -> list[bytes]:
+    """Wheels off, stream paused, OI to Passive (Start): what every ending path sends."""
+    return [cmd.drive_direct(0, 0), cmd.pause_resume(False), cmd.start()]

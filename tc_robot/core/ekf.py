@@ -1,0 +1,291 @@
+"""Localizer: EKF over the pose (x, y, θ) fusing wheel odometry with the tether payout and bearing.
+
+State x = (x, y, θ), θ wrapped to (-π, π]. Predict from each stream frame's odometry increment
+(odometry_model); two scalar measurements, each gated by its Mahalanobis distance before fusing:
+
+Payout (the taut cable's length from S over the planner's corners c_0 = S, ..., c_k):
+    z = payout_m          h(x) = Σ|c_i+1 - c_i| + r,   r = |p - c_k|,  p = (x, y)
+    H = [(x - cx)/r, (y - cy)/r, 0]          R = σ_payout²
+Bearing (cable angle at the robot relative to heading; the cable leaves towards c_k):
+    z = bearing_rad       h(x) = wrap(atan2(cy - y, cx - x) - θ)
+    H = [(cy - y)/r², -(cx - x)/r², -1]      R = σ_bearing²
+Both: y = wrap?(z - h), S = H P Hᵀ + R, d² = yᵀ S⁻¹ y (solve, not inv); reject when d² > gate².
+
+The payout alone only constrains the range from the last corner; the direction perpendicular to the
+cable is held by odometry (and by the bearing, which observes it through θ).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from tc_robot.core import odometry_model as om
+from tc_robot.core.calibration import Calibration
+from tc_robot.core.ekf_adapter import EkfAdapter
+from tc_robot.core.oi import odometry as oi_odometry
+
+Point = tuple[float, float]
+
+PKT_DISTANCE, PKT_ANGLE, PKT_LEFT_ENC, PKT_RIGHT_ENC = 19, 20, 43, 44
+
+# Below this range from the last corner the payout/bearing Jacobians blow up (the cone tip of
+# |p - c|): skip such updates rather than fuse a linearisation that is wrong.
+MIN_RANGE_M = 0.05
+
+
+@dataclass(frozen=True, slots=True)
+class UpdateResult:
+    kind: str  # "payout" | "bearing"
+    accepted: bool
+    innovation: float  # y = z ⊖ h(x), before the update
+    nis: float  # d² = yᵀ S⁻¹ y (nan when skipped)
+    sigma: float  # sqrt(S), the innovation's predicted 1σ
+    reason: str = ""  # "" | "gated" | "disabled" | "degenerate"
+
+
+@dataclass(frozen=True)
+class Health:
+    nis_last: float
+    innovation_last: float
+    rejected_payout: int
+    rejected_bearing: int
+    accepted_payout: int
+    accepted_bearing: int
+    consecutive_rejected_payout: int
+    pose: tuple[float, float, float]
+    cov: np.ndarray
+
+    def nees(self, truth: Sequence[float], dims: str = "xy") -> float:
+        return nees(self.pose, self.cov, truth, dims)
+
+
+def nees(pose: Sequence[float], cov: np.ndarray, truth: Sequence[float], dims: str = "xy") -> float:
+    """Normalised estimation error squared eᵀ P⁻¹ e over xy (2 dof) or xyt (3 dof)."""
+    e = np.array([pose[0] - truth[0], pose[1] - truth[1], om.wrap_angle(pose[2] - truth[2])])
+    n = 2 if dims == "xy" else 3
+    e = e[:n]
+    return float(e @ np.linalg.solve(cov[:n, :n], e))
+
+
+def odometry_params(profile: Any, cal: Calibration) -> om.OdometryParams:
+    return om.OdometryParams(
+        mode=str(profile.odometry),
+        metres_per_count=float(profile.metres_per_count),
+        wheel_base_m=cal.wheel_base(profile),
+        firmware_wheel_base_m=float(profile.wheel_base_m),
+        scale_left=cal.wheel_scale_left,
+        scale_right=cal.wheel_scale_right,
+        k_dist=cal.k_dist,
+        k_rot=cal.k_rot,
+        k_slip=cal.k_slip,
+    )
+
+
+class FrameOdometry:
+    """Turns one stream frame's raw packet values into a body-frame increment (or None).
+
+    Encoders: the first frame only sets the reference; deltas are minimal signed 16-bit.
+    Distance/angle: each frame already is a delta; the angle gets the firmware correction.
+    """
+
+    def __init__(self, profile: Any, params: om.OdometryParams, firmware: Any = None) -> None:
+        self.profile = profile
+        self.params = params
+        self.firmware = firmware  # from the Reset banner if read; None = the profile's assumption
+        self._last: tuple[int, int] | None = None
+
+    def increment(self, frame: Mapping[int, int]) -> om.Increment | None:
+        p = self.params
+        if p.mode == "encoders":
+            if PKT_LEFT_ENC not in frame or PKT_RIGHT_ENC not in frame:
+                return None
+            enc = (int(frame[PKT_LEFT_ENC]), int(frame[PKT_RIGHT_ENC]))
+            last, self._last = self._last, enc
+            if last is None:
+                return None
+            dl = oi_odometry.encoder_delta(enc[0], last[0])
+            dr = oi_odometry.encoder_delta(enc[1], last[1])
+            return om.increment_from_counts(dl, dr, p)
+        if PKT_DISTANCE not in frame or PKT_ANGLE not in frame:
+            return None
+        angle = math.radians(oi_odometry.angle_deg(int(frame[PKT_ANGLE]), self.firmware, self.profile))
+        return om.increment_from_distance_angle(float(frame[PKT_DISTANCE]), angle, p)
+
+    def reset(self) -> None:
+        self._last = None
+
+
+class Localizer:
+    def __init__(
+        self,
+        profile: Any,
+        calibration: Calibration,
+        base: Point,
+        theta0: float = 0.0,
+        *,
+        use_payout: bool = True,
+        use_bearing: bool = True,
+        sigma_xy0: float = 0.01,
+        sigma_theta0: float = 0.02,
+        firmware: Any = None,
+    ) -> None:
+        self.profile = profile
+        self.calibration = calibration
+        self.params = odometry_params(profile, calibration)
+        self.use_payout = use_payout
+        self.use_bearing = use_bearing
+        self._odo = FrameOdometry(profile, self.params, firmware)
+        x0 = np.array([float(base[0]), float(base[1]), om.wrap_angle(theta0)])
+        P0 = np.diag([sigma_xy0**2, sigma_xy0**2, sigma_theta0**2])
+        self._ekf = EkfAdapter(x0, P0)
+        self._dr: om.Pose = (x0[0], x0[1], x0[2])  # dead reckoning, same calibration
+        self._R_payout = np.array([[calibration.sigma_payout_m**2]])
+        self._R_bearing = np.array([[calibration.sigma_bearing_rad**2]])
+        self._gate2 = calibration.gate_sigmas**2
+        self._nis_last = math.nan
+        self._innovation_last = math.nan
+        self._counts = {
+            "accepted_payout": 0,
+            "rejected_payout": 0,
+            "accepted_bearing": 0,
+            "rejected_bearing": 0,
+        }
+        self._consecutive_rejected_payout = 0
+        self.t_last: float | None = None
+
+    # --- prediction ---------------------------------------------------------------------------
+    def on_odometry(self, frame_values: Mapping[int, int], t: float) -> None:
+        self.t_last = t
+        inc = self._odo.increment(frame_values)
+        if inc is None:
+            return
+        self.predict(inc)
+
+    def predict(self, inc: om.Increment) -> None:
+        """x ← f(x, u);  P ← F P Fᵀ + G M Gᵀ  (no motion, no growth)."""
+        self._dr = om.arc_step(self._dr, inc)
+        if inc.ds == 0.0 and inc.dtheta == 0.0:
+            return
+        x = self._ekf.x
+        pose = (x[0], x[1], x[2])
+        F = om.jacobian_state(pose, inc)
+        Q = om.process_noise(pose, inc, self.params)
+        self._ekf.predict(np.array(om.arc_step(pose, inc)), F, Q)
+
+    # --- measurements -------------------------------------------------------------------------
+    def on_payout(self, payout_m: float, corners: Sequence[Point], t: float) -> UpdateResult:
+        self.t_last = t
+        if not self.use_payout:
+            return UpdateResult("payout", False, math.nan, math.nan, math.nan, "disabled")
+        hx, H = payout_model(self._ekf.x, corners)
+        if H is None:
+            return UpdateResult("payout", False, math.nan, math.nan, math.nan, "degenerate")
+        res = self._update("payout", payout_m, hx, H, self._R_payout, wrap=False)
+        if res.accepted:
+            self._consecutive_rejected_payout = 0
+        elif res.reason == "gated":
+            self._consecutive_rejected_payout += 1
+        return res
+
+    def on_bearing(self, bearing_rad: float, last_corner: Point, t: float) -> UpdateResult:
+        self.t_last = t
+        if not self.use_bearing:
+            return UpdateResult("bearing", False, math.nan, math.nan, math.nan, "disabled")
+        hx, H = bearing_model(self._ekf.x, last_corner)
+        if H is None:
+            return UpdateResult("bearing", False, math.nan, math.nan, math.nan, "degenerate")
+        return self._update("bearing", bearing_rad, hx, H, self._R_bearing, wrap=True)
+
+    def _update(
+        self, kind: str, z: float, hx: float, H: np.ndarray, R: np.ndarray, wrap: bool
+    ) -> UpdateResult:
+        # Residual wrapped BEFORE gating (robot_localization #237: unwrapped yaw near ±π got gated).
+        y = om.wrap_angle(z - hx) if wrap else z - hx
+        P = self._ekf.P
+        S = float(H @ P @ H) + R[0, 0]  # H P Hᵀ + R (scalar)
+        d2 = y * y / S  # yᵀ S⁻¹ y; for dim_z = 1 the solve is a division
+        sigma = math.sqrt(S)
+        self._nis_last, self._innovation_last = d2, y
+        if d2 > self._gate2:
+            self._counts[f"rejected_{kind}"] += 1
+            return UpdateResult(kind, False, y, d2, sigma, "gated")
+        self._ekf.update(np.array([z]), np.array([hx]), H.reshape(1, -1), R, np.array([y]))
+        x = self._ekf.x
+        x[2] = om.wrap_angle(x[2])  # filterpy has no state_add: wrap the heading ourselves
+        self._counts[f"accepted_{kind}"] += 1
+        return UpdateResult(kind, True, y, d2, sigma)
+
+    # --- outputs ------------------------------------------------------------------------------
+    @property
+    def pose(self) -> tuple[float, float, float]:
+        x = self._ekf.x
+        return (float(x[0]), float(x[1]), float(x[2]))
+
+    @property
+    def cov(self) -> np.ndarray:
+        return self._ekf.P.copy()
+
+    @property
+    def sigma_xy(self) -> float:
+        return math.sqrt(max(float(np.linalg.eigvalsh(self._ekf.P[:2, :2])[-1]), 0.0))
+
+    @property
+    def odometry_only_pose(self) -> tuple[float, float, float]:
+        return (float(self._dr[0]), float(self._dr[1]), float(self._dr[2]))
+
+    @property
+    def health(self) -> Health:
+        c = self._counts
+        return Health(
+            nis_last=self._nis_last,
+            innovation_last=self._innovation_last,
+            rejected_payout=c["rejected_payout"],
+            rejected_bearing=c["rejected_bearing"],
+            accepted_payout=c["accepted_payout"],
+            accepted_bearing=c["accepted_bearing"],
+            consecutive_rejected_payout=self._consecutive_rejected_payout,
+            pose=self.pose,
+            cov=self.cov,
+        )
+
+    def nees(self, truth: Sequence[float], dims: str = "xy") -> float:
+        return nees(self.pose, self._ekf.P, truth, dims)
+
+    def reset(
+        self, pose: Sequence[float], cov: np.ndarray | None = None, *, odometry_too: bool = True
+    ) -> None:
+        """Re-seat the filter (e.g. docked at S); the encoder reference is kept."""
+        x = np.array([float(pose[0]), float(pose[1]), om.wrap_angle(float(pose[2]))])
+        P = np.diag([1e-4, 1e-4, 4e-4]) if cov is None else np.asarray(cov, dtype=float)
+        self._ekf.set_state(x, P)
+        if odometry_too:
+            self._dr = (x[0], x[1], x[2])
+        self._consecutive_rejected_payout = 0
+
+
+def payout_model(x: np.ndarray, corners: Sequence[Point]) -> tuple[float, np.ndarray | None]:
+    """h(x) = fixed length over the corners + |p - c_last|, and H (None if too close to c_last)."""
+    fixed = 0.0
+    for (ax, ay), (bx, by) in zip(corners, corners[1:], strict=False):
+        fixed += math.hypot(bx - ax, by - ay)
+    cx, cy = corners[-1]
+    dx, dy = x[0] - cx, x[1] - cy
+    r = math.hypot(dx, dy)
+    if r < MIN_RANGE_M:
+        return fixed + r, None
+    return fixed + r, np.array([dx / r, dy / r, 0.0])
+
+
+def bearing_model(x: np.ndarray, last_corner: Point) -> tuple[float, np.ndarray | None]:
+    """h(x) = wrap(atan2(cy - y, cx - x) - θ), and H (None if too close to the corner)."""
+    dx, dy = last_corner[0] - x[0], last_corner[1] - x[1]
+    r2 = dx * dx + dy * dy
+    if r2 < MIN_RANGE_M**2:
+        return math.nan, None
+    h = om.wrap_angle(math.atan2(dy, dx) - x[2])
+    return h, np.array([dy / r2, -dx / r2, -1.0])

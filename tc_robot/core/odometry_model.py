@@ -1,0 +1,118 @@
+"""Differential-drive motion model: increments, exact-arc prediction, Jacobians, motion noise.
+
+Pure maths; the Localizer and the dead-reckoning integrator share it, and calibration fitting
+reuses `increment_from_counts` / `arc_step`.
+
+Increment (body frame) from wheel travels dl, dr (m), wheel base b:
+    ds = (dl + dr) / 2          dθ = (dr - dl) / b
+Encoders (Create 2):  dl = s_l · counts_l · m_per_count,  dr = s_r · counts_r · m_per_count.
+Distance/angle (Create 1): ds = s̄ · distance_mm / 1000,  dθ = s̄ · angle_rad · b_firmware / b,
+with s̄ = (s_l + s_r)/2 (the firmware already averaged the wheels with its own wheel base).
+
+Prediction along a constant-curvature arc (exact, not Euler): the chord has length
+c·ds with c = sinc(dθ/2) = sin(dθ/2)/(dθ/2), at heading φ = θ + dθ/2:
+    x' = x + c ds cos φ      y' = y + c ds sin φ      θ' = wrap(θ + dθ)
+
+Motion noise grows with distance and rotation, never with time spent parked:
+    var(ds) = k_dist |ds|        var(dθ) = k_rot |dθ| + k_slip |ds|
+    Q = G diag(var(ds), var(dθ)) Gᵀ,   G = ∂(x', y', θ')/∂(ds, dθ)
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+Pose = tuple[float, float, float]
+
+
+def wrap_angle(a: float) -> float:
+    """Wrap to (-π, π]."""
+    w = math.remainder(a, math.tau)  # in [-π, π]
+    return math.pi if w == -math.pi else w
+
+
+@dataclass(frozen=True, slots=True)
+class OdometryParams:
+    mode: str  # "encoders" | "distance_angle"
+    metres_per_count: float
+    wheel_base_m: float  # calibrated b
+    firmware_wheel_base_m: float  # the profile's b (what the firmware divides by for packet 20)
+    scale_left: float = 1.0
+    scale_right: float = 1.0
+    k_dist: float = 1e-4  # m² per metre travelled
+    k_rot: float = 1e-3  # rad² per radian turned
+    k_slip: float = 1e-4  # rad² per metre travelled (heading creep while driving straight)
+
+
+@dataclass(frozen=True, slots=True)
+class Increment:
+    ds: float  # m, along the arc
+    dtheta: float  # rad, CCW
+
+
+def increment_from_counts(d_left: int, d_right: int, p: OdometryParams) -> Increment:
+    dl = p.scale_left * d_left * p.metres_per_count
+    dr = p.scale_right * d_right * p.metres_per_count
+    return Increment(0.5 * (dl + dr), (dr - dl) / p.wheel_base_m)
+
+
+def increment_from_distance_angle(distance_mm: float, angle_rad: float, p: OdometryParams) -> Increment:
+    """angle_rad must already carry the firmware's angle-bug correction (oi.odometry helpers)."""
+    s = 0.5 * (p.scale_left + p.scale_right)
+    return Increment(s * distance_mm / 1000.0, s * angle_rad * p.firmware_wheel_base_m / p.wheel_base_m)
+
+
+def _chord(dtheta: float) -> tuple[float, float]:
+    """c = sinc(dθ/2) and dc/d(dθ); series near 0 to avoid 0/0."""
+    a = 0.5 * dtheta
+    if abs(a) < 1e-4:
+        a2 = a * a
+        return 1.0 - a2 / 6.0, 0.5 * (-a / 3.0 + a * a2 / 30.0)
+    s, c = math.sin(a), math.cos(a)
+    return s / a, 0.5 * (a * c - s) / (a * a)
+
+
+def arc_step(pose: Pose, inc: Increment) -> Pose:
+    x, y, th = pose
+    c, _ = _chord(inc.dtheta)
+    phi = th + 0.5 * inc.dtheta
+    return (x + c * inc.ds * math.cos(phi), y + c * inc.ds * math.sin(phi), wrap_angle(th + inc.dtheta))
+
+
+def jacobian_state(pose: Pose, inc: Increment) -> np.ndarray:
+    """F = ∂f/∂(x, y, θ)."""
+    c, _ = _chord(inc.dtheta)
+    phi = pose[2] + 0.5 * inc.dtheta
+    cds = c * inc.ds
+    return np.array([[1.0, 0.0, -cds * math.sin(phi)], [0.0, 1.0, cds * math.cos(phi)], [0.0, 0.0, 1.0]])
+
+
+def jacobian_increment(pose: Pose, inc: Increment) -> np.ndarray:
+    """G = ∂f/∂(ds, dθ)  (3x2)."""
+    c, dc = _chord(inc.dtheta)
+    phi = pose[2] + 0.5 * inc.dtheta
+    cp, sp = math.cos(phi), math.sin(phi)
+    ds = inc.ds
+    return np.array(
+        [
+            [c * cp, ds * (dc * cp - 0.5 * c * sp)],
+            [c * sp, ds * (dc * sp + 0.5 * c * cp)],
+            [0.0, 1.0],
+        ]
+    )
+
+
+def increment_noise(inc: Increment, p: OdometryParams) -> tuple[float, float]:
+    """(var ds, var dθ): zero when nothing moved, so a parked robot's covariance stays put."""
+    ads = abs(inc.ds)
+    return p.k_dist * ads, p.k_rot * abs(inc.dtheta) + p.k_slip * ads
+
+
+def process_noise(pose: Pose, inc: Increment, p: OdometryParams) -> np.ndarray:
+    """Q = G M Gᵀ with M = diag(var ds, var dθ)."""
+    G = jacobian_increment(pose, inc)
+    vds, vdth = increment_noise(inc, p)
+    return (G * np.array([vds, vdth])) @ G.T

@@ -1,0 +1,78 @@
+"""The interface every planner (tc, offline, greedy) offers the daemon and the ideal simulation.
+
+Driving protocol (all planners):
+  1. `start()`: the robot stands at S (cell (0, 0) in planner coordinates).
+  2. `on_arrival((0, 0), neighbours)`: report what was sensed at S.
+  3. loop: `a = next_action()`; None means done (at S, cable retracted). Otherwise drive through
+     `a.path` (4-adjacent cells, the current one excluded, ending at `a.target`) and call
+     `on_arrival(cell, {})` for every intermediate cell entered and `on_arrival(a.target, nb)` with
+     the sensed 4-neighbour states at the target (FREE or OBSTACLE; missing ones stay unknown).
+     Intermediate cells may also carry neighbours (used if given). A failed move into a cell
+     (bump) is reported with `on_blocked(current_cell, blocked_cell)`; the rest of the action is
+     then void and `next_action()` replans.
+Retreat actions look like travel actions (kind "retreat"): a path back along the cable.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+from tc_robot.core.grid import KnownGrid
+
+Cell = tuple[int, int]
+Point = tuple[float, float]
+
+
+@dataclass(frozen=True, slots=True)
+class Action:
+    kind: str  # "travel" | "retreat"
+    path: tuple[Cell, ...]  # cells in order, current cell excluded, ending at target
+    target: Cell
+
+    def to_dict(self) -> dict:
+        return {"kind": self.kind, "path": [list(c) for c in self.path], "target": list(self.target)}
+
+
+class Planner(Protocol):
+    grid: KnownGrid
+    events: list
+
+    def start(self, base_cell: Cell | None = None) -> list: ...
+
+    def next_action(self) -> Action | None: ...
+
+    def on_arrival(self, cell: Cell, neighbours: dict[Cell, int]) -> list: ...
+
+    def on_blocked(self, cell: Cell, blocked_cell: Cell) -> list: ...
+
+    def cable_points(self) -> list[Point]: ...
+
+    def pop_events(self) -> list: ...
+
+
+def make_planner(
+    name: str,
+    base: Point,
+    cell_size: float,
+    cable_length: float,
+    *,
+    margin: float = 0.0,
+    world=None,
+) -> Planner:
+    """"tc" | "offline" (needs `world`: the full map) | "greedy"."""
+    if name == "tc":
+        from tc_robot.core.planner.tc import TCPlanner
+
+        return TCPlanner(base, cell_size, cable_length, margin=margin)
+    if name == "greedy":
+        from tc_robot.core.planner.greedy import GreedyPlanner
+
+        return GreedyPlanner(base, cell_size, cable_length, margin=margin)
+    if name == "offline":
+        if world is None:
+            raise ValueError("the offline planner needs the world (full map)")
+        from tc_robot.core.planner.offline import OfflinePlanner
+
+        return OfflinePlanner(base, cell_size, cable_length, margin=margin, world=world)
+    raise ValueError(f"unknown planner {name!r} (tc, offline, greedy)")

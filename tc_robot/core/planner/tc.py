@@ -1,0 +1,989 @@
+"""TCPlanner: the online Tethered Coverage algorithm (Shnaps & Rimon, section IV), made exact.
+
+Data structures (paper's names):
+  M  the KnownGrid (`self.grid`), cells relative to S = (0, 0);
+  O  open cells: known free, not covered, V̄ <= L - margin (`self.open`), each labelled with the
+     corridor (sub-list) it belongs to; the corridor stack `self.stack` plays the role of the split
+     cells stacked into O: its top is the sub-list being covered;
+  U  unreachable cells: known free, not covered, V̄ > L - margin (`self.unreach`).
+V̄ is the exact Euclidean geodesic from S through known free cells (core.potential), recomputed after
+every arrival that reveals cells (cheap on the known window); a new hole in the known free space is
+the paper's internal obstacle (step 3), and its saddle line follows from the winding angle of the
+shortest paths around it.
+
+Every move is checked against the planner's own cable model: a Cable over every cell not known to be
+free (unknown cells count as blocked, so the model only ever lies in known free space and the true
+cable, over the real obstacles, is never longer than the model).
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+
+import numpy as np
+
+from tc_robot.core.grid import COVERED, FREE, NEIGHBOURS, OBSTACLE, UNKNOWN, KnownGrid
+from tc_robot.core.planner import events as ev
+from tc_robot.core.planner.base import Action
+from tc_robot.core.planner.paths import bfs, check_path, shortest_path
+
+Cell = tuple[int, int]
+Point = tuple[float, float]
+
+EIGHT = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
+# Candidates whose direct path is tried before falling back to retreats (keeps decisions cheap).
+DIRECT_TRIES = 8
+
+
+def _add(c: Cell, d: Cell) -> Cell:
+    return (c[0] + d[0], c[1] + d[1])
+
+
+class TCPlanner:
+    name = "tc"
+    use_corridors = True  # split cells / sub-lists (greedy turns this off)
+    degree_rule = "window"
+    slack_share = 0.0
+    stepping_stones = True
+    window_cells = 1.0  # candidates: V̄ within this many D of the lowest open V̄ in the corridor
+
+    def __init__(self, base: Point, cell_size: float, cable_length: float, *, margin: float = 0.0):
+        self.grid = KnownGrid(base, cell_size)
+        self.D = float(cell_size)
+        self.L = float(cable_length)
+        self.limit = self.L - float(margin)
+        # A path whose cable on arrival exceeds V̄(target) by more than this goes round an obstacle
+        # the long way (across a saddle line); a retreat along the cable is preferred then.
+        self.class_tol = 0.5 * self.D
+        self.events: list = []
+        self._popped = 0
+        self.cell: Cell = (0, 0)
+        self.path_m = 0.0
+        self.open: dict[Cell, None] = {}  # insertion-ordered sets: iteration is deterministic
+        self.unreach: dict[Cell, None] = {}
+        self.label: dict[Cell, int] = {}
+        self.stack: list[int] = []
+        self._next_corridor = 0
+        self._ncomp: dict[int, int] = {}
+        self.deferred: dict[Cell, None] = {}
+        self._home_tried: dict[Cell, None] = {}
+        self.dropped: dict[Cell, None] = {}  # given up (reported as unreachable)
+        self.plan: list[Cell] = []
+        self.commit: Cell | None = None
+        self.cable = None
+        self._cable_dirty = True
+        self._field = None  # (lo, GeodesicField)
+        self._theta = None  # (lo, [n_holes, cols, rows]) winding angles for saddle tests
+        self.holes: list[tuple[Cell, ...]] = []
+        self._hole_count = 0
+        self._saddle_pending = False
+        self._saddle_edges: dict[tuple[Cell, Cell], None] = {}
+        self._virtual = True  # whether paths respect saddle lines (off for a fallback search)
+        self._started = False
+        self._sensed_base = False
+        self._done = False
+
+    # ------------------------------------------------------------------ protocol
+    def start(self, base_cell: Cell | None = None) -> list:
+        """The robot is at S; next call on_arrival((0, 0), neighbours sensed at S)."""
+        mark = len(self.events)
+        self._started = True
+        self.grid.set_state((0, 0), COVERED)
+        self.grid.set_vbar_window((0, 0), np.zeros((1, 1)))
+        self.stack = [self._new_corridor()]
+        self._emit(ev.Extract((0, 0), 0.0, self.stack[-1]))
+        self._rebuild_cable()
+        return self.events[mark:]
+
+    def pop_events(self) -> list:
+        """Events added since the last call (the full log stays in `events`)."""
+        out = self.events[self._popped :]
+        self._popped = len(self.events)
+        return out
+
+    def cable_points(self) -> list[Point]:
+        return [] if self.cable is None else [tuple(p) for p in self.cable.points()]
+
+    def cable_length(self) -> float:
+        return 0.0 if self.cable is None else float(self.cable.length())
+
+    def on_arrival(self, cell: Cell, neighbours: dict[Cell, int] | None = None) -> list:
+        mark = len(self.events)
+        cell = (int(cell[0]), int(cell[1]))
+        self._advance_to(cell)
+        newly = self.grid.state(cell) != COVERED
+        if newly:
+            self.grid.set_state(cell, COVERED)
+            self._forget(cell)
+        new_free = self._sense(cell, neighbours or {})
+        if cell == (0, 0):
+            self._sensed_base = True
+            self.deferred.clear()
+        if newly or new_free:
+            self._update(cell, new_free, newly)
+        return self.events[mark:]
+
+    def on_blocked(self, cell: Cell, blocked_cell: Cell) -> list:
+        mark = len(self.events)
+        self._advance_to((int(cell[0]), int(cell[1])))
+        b = (int(blocked_cell[0]), int(blocked_cell[1]))
+        self._emit(ev.Blocked(self.cell, b))
+        self.plan = []
+        self.commit = None
+        if self.grid.state(b) != COVERED:
+            self.grid.set_state(b, OBSTACLE)
+            self._forget(b)
+            self._cable_dirty = True
+            self._update(self.cell, [], False)
+        return self.events[mark:]
+
+    def next_action(self) -> Action | None:
+        if self._done or not self._started:
+            return None
+        if self._cable_dirty:
+            self._rebuild_cable()
+        self.plan = []
+        for _ in range(100000):  # each pass removes a corridor or defers/drops a cell
+            if self.commit is not None and self.commit in self.open and self.commit not in self.deferred:
+                act = self._plan_to(self.commit, [self.commit])
+                if act is not None:
+                    return act
+            self.commit = None
+            cid = self._current_corridor()
+            if cid is None:
+                act = self._final_phase()
+                if act is not None or self._done:
+                    return act
+                continue
+            cands = self._candidates(cid)
+            act = self._plan_to(None, cands)
+            if act is not None:
+                return act
+        raise RuntimeError("planner made no progress")  # pragma: no cover - a bug guard
+
+    # ------------------------------------------------------------------ bookkeeping
+    def _emit(self, event) -> None:
+        self.events.append(event)
+
+    def _new_corridor(self) -> int:
+        cid = self._next_corridor
+        self._next_corridor += 1
+        self._ncomp[cid] = 1
+        return cid
+
+    def _forget(self, cell: Cell) -> None:
+        for d in (self.open, self.unreach, self.deferred, self._home_tried):
+            d.pop(cell, None)
+        self.label.pop(cell, None)
+        if self.commit == cell:
+            self.commit = None
+
+    def _center(self, cell: Cell) -> Point:
+        return self.grid.cell_center(cell)
+
+    def _covered(self, cell: Cell) -> bool:
+        return self.grid.state(cell) == COVERED
+
+    def _advance_to(self, cell: Cell) -> None:
+        """Move the cable model (and the odometer) through the planned cells up to `cell`."""
+        if cell in self.plan:
+            i = self.plan.index(cell)
+            steps, self.plan = self.plan[: i + 1], self.plan[i + 1 :]
+        else:
+            steps, self.plan = ([cell] if cell != self.cell else []), []
+        prev = self._center(self.cell)
+        for c in steps:
+            p = self._center(c)
+            self.path_m += math.dist(prev, p)
+            if self.cable is not None:
+                self.cable.move_to(p)
+            prev = p
+        self.cell = cell
+
+    def _sense(self, cell: Cell, neighbours: dict[Cell, int]) -> list[Cell]:
+        new_free: list[Cell] = []
+        new_obst: list[Cell] = []
+        for q in sorted(neighbours):
+            s = int(neighbours[q])
+            q = (int(q[0]), int(q[1]))
+            old = self.grid.state(q)
+            if s == FREE and old == UNKNOWN:
+                self.grid.set_state(q, FREE)
+                new_free.append(q)
+            elif s == OBSTACLE and old in (UNKNOWN, FREE):
+                # A cell once believed free and now sensed blocked: the sensor wins (never covered).
+                self.grid.set_state(q, OBSTACLE)
+                self._forget(q)
+                new_obst.append(q)
+        if new_free or new_obst:
+            self._cable_dirty = True
+            self._emit(ev.Sense(cell, tuple(new_free), tuple(new_obst)))
+        return new_free
+
+    # ------------------------------------------------------------------ V̄, O, U, corridors
+    def _update(self, cell: Cell, new_free: list[Cell], newly: bool) -> None:
+        old_field = self._field
+        self._recompute_vbar()
+        cur = self.stack[-1] if self.stack else None
+        for q in new_free:
+            if self._across_saddle(cell, q):
+                continue  # a virtual boundary: q is covered from its own side (safety net later)
+            self._open_cell(q, cur)
+        self._refresh_open()
+        if self.use_corridors:
+            self._merge_corridors(new_free)
+        self._detect_holes(cell, old_field)
+        if self.use_corridors and newly and cur is not None and self.stack and self.stack[-1] == cur:
+            self._detect_split(cell, cur)
+
+    def _open_cell(self, q: Cell, cid: int | None) -> None:
+        if self.grid.state(q) != FREE or q in self.open or q in self.unreach or q in self.dropped:
+            return
+        if cid is None:
+            cid = self.stack[-1] if self.stack else self._push_bottom()
+        self.label[q] = cid
+        v = self.grid.vbar(q)
+        if v <= self.limit + 1e-9:
+            self.open[q] = None
+        else:
+            self.unreach[q] = None
+            self._emit(ev.Unreachable(q, v, "cable_length"))
+
+    def _push_bottom(self) -> int:
+        cid = self._new_corridor()
+        self.stack.insert(0, cid)
+        return cid
+
+    def _refresh_open(self) -> None:
+        """Move cells between O and U after V̄ changed."""
+        for q in list(self.open):
+            v = self.grid.vbar(q)
+            if v > self.limit + 1e-9:
+                del self.open[q]
+                self.unreach[q] = None
+                self._emit(ev.Unreachable(q, v, "cable_length"))
+        for q in list(self.unreach):
+            v = self.grid.vbar(q)
+            if v <= self.limit + 1e-9:
+                del self.unreach[q]
+                self.open[q] = None
+                self._emit(ev.ReachableAgain(q, v))
+
+    def _recompute_vbar(self) -> None:
+        from tc_robot.core.potential import geodesic_field
+
+        lo, cols, rows = self.grid.window(pad=1)
+        st = self.grid.states_in(lo, cols, rows)
+        passable = (st == FREE) | (st == COVERED)
+        f = geodesic_field(passable, (-lo[0], -lo[1]), self.D, self.grid.window_origin(lo))
+        self._field = (lo, f)
+        self.grid.set_vbar_window(lo, np.asarray(f.dist, dtype=float))
+
+    def _rebuild_cable(self) -> None:
+        """The cable model over every cell not known free, with the old cable's homotopy: replay its
+        points (they lie in the old known free space, which only grows)."""
+        from tc_robot.core.cable import Cable
+
+        lo, cols, rows = self.grid.window(pad=1)
+        st = self.grid.states_in(lo, cols, rows)
+        blocked = ~((st == FREE) | (st == COVERED))
+        old = self.cable_points()
+        cab = Cable.from_cells(self.grid.base, blocked, self.grid.window_origin(lo), self.D)
+        for p in old[1:]:
+            cab.move_to(p)
+        if not old:
+            cab.move_to(self._center(self.cell))
+        self.cable = cab
+        self._cable_dirty = False
+
+    def _merge_corridors(self, new_free: list[Cell]) -> None:
+        """Two corridors whose open cells touch are one again (the covered area closed around
+        something): their sub-lists merge into the current one."""
+        if not self.stack:
+            return
+        cur = self.stack[-1]
+        touched: list[int] = []
+        for q in new_free:
+            if self.label.get(q) != cur:
+                continue
+            for d in EIGHT:
+                r = _add(q, d)
+                lab = self.label.get(r)
+                if lab is not None and lab != cur and lab in self.stack and lab not in touched:
+                    touched.append(lab)
+        for lab in touched:
+            for c in [c for c, v in self.label.items() if v == lab]:
+                self.label[c] = cur
+            self.stack.remove(lab)
+        if touched:
+            self._ncomp[cur] = len(self._components(cur))
+
+    def _components(self, cid: int) -> list[list[Cell]]:
+        cells = {c: None for c in sorted(self.label) if self.label[c] == cid}
+        seen: dict[Cell, None] = {}
+        comps: list[list[Cell]] = []
+        for c in cells:
+            if c in seen:
+                continue
+            comp = [c]
+            seen[c] = None
+            queue = deque([c])
+            while queue:
+                x = queue.popleft()
+                for d in EIGHT:
+                    y = _add(x, d)
+                    if y in cells and y not in seen:
+                        seen[y] = None
+                        comp.append(y)
+                        queue.append(y)
+            comps.append(sorted(comp))
+        return comps
+
+    def _detect_split(self, cell: Cell, cur: int) -> None:
+        comps = self._components(cur)
+        before = self._ncomp.get(cur, 1)
+        self._ncomp[cur] = len(comps)
+        if len(comps) <= before:
+            return
+        # The corridor whose entry is nearest is continued: entering it costs the least, and the
+        # others are covered later from the split cell (LIFO: the nearest alternate first).
+        dist = bfs(self.cell, self._covered)
+
+        def entry(comp: list[Cell]) -> tuple:
+            best = min(self._steps_to(c, dist) for c in comp)
+            vmin = min(self.grid.vbar(c) for c in comp)
+            return (best, vmin, comp[0])
+
+        ranked = sorted(comps, key=entry)
+        stacked: list[int] = []
+        self.stack.pop()
+        for comp in reversed(ranked[1:]):
+            cid = self._new_corridor()
+            for c in comp:
+                self.label[c] = cid
+            self.stack.append(cid)
+            stacked.append(cid)
+        self.stack.append(cur)
+        self._ncomp[cur] = 1
+        self.grid.split_cells.append(cell)
+        self._emit(ev.SplitCell(cell, cur, tuple(reversed(stacked))))
+
+    def _steps_to(self, c: Cell, dist: dict[Cell, int]) -> int:
+        """Steps from the robot to open cell c through covered cells (inf if no covered neighbour)."""
+        best = math.inf
+        for d in NEIGHBOURS:
+            n = _add(c, d)
+            if n in dist:
+                best = min(best, dist[n] + 1)
+        return best
+
+    def _current_corridor(self) -> int | None:
+        """Top of the stack after popping finished corridors; strays join the top."""
+        stack_set = set(self.stack)
+        for c in self.open:
+            if self.label.get(c) not in stack_set:
+                if not self.stack:
+                    self.stack.append(self._new_corridor())
+                    stack_set = set(self.stack)
+                self.label[c] = self.stack[-1]
+        popped = False
+        while self.stack:
+            cid = self.stack[-1]
+            if any(self.label.get(c) == cid and c not in self.deferred for c in self.open):
+                break
+            self.stack.pop()
+            popped = True
+        if not self.stack:
+            return None
+        if popped and len(self.stack) > 1:
+            # The paper returns to the last split cell; which stacked corridor comes next is open.
+            # The one whose nearest open cell is closest now costs the least travel (corridors far
+            # from here are as far whichever comes first); recency breaks ties (stack order).
+            dist = bfs(self.cell, self._covered, self._edge_ok)
+            best = None
+            for pos, cid in enumerate(self.stack):
+                steps = min(
+                    (self._steps_to(c, dist) for c in self.open if self.label.get(c) == cid and c not in self.deferred),
+                    default=math.inf,
+                )
+                key = (steps, -pos)
+                if best is None or key < best[0]:
+                    best = (key, cid)
+            if best is not None and best[0][0] < math.inf:
+                self.stack.remove(best[1])
+                self.stack.append(best[1])
+        top = self.stack[-1]
+        self._ncomp[top] = len(self._components(top))
+        if not any(self.label.get(c) == top and c not in self.deferred for c in self.open):
+            return self._current_corridor()
+        return top
+
+    def _candidates(self, cid: int) -> list[Cell]:
+        """The current sub-list's cells on the lowest contour band, best first."""
+        cells = [c for c in self.open if self.label.get(c) == cid and c not in self.deferred]
+        vmin = min(self.grid.vbar(c) for c in cells)
+        band = vmin + self.window_cells * self.D - 1e-9
+        window = {c: None for c in cells if self.grid.vbar(c) < band or self.window_cells == math.inf}
+        dist = bfs(self.cell, self._covered, self._edge_ok)
+
+        def key(c: Cell) -> tuple:
+            # Nearest first (travel is the cost); then the cell with the fewest uncovered free or
+            # unknown neighbours (an end of the contour arc, a cell by a wall: taking it now
+            # leaves nothing isolated behind, as in Warnsdorff's rule); then lower V̄; the cell
+            # itself breaks exact ties deterministically.
+            if self.degree_rule == "window":
+                deg = sum(1 for d in NEIGHBOURS if _add(c, d) in window)
+            elif self.degree_rule == "all":
+                deg = sum(1 for d in NEIGHBOURS if self.grid.state(_add(c, d)) in (FREE, UNKNOWN))
+            else:
+                deg = 0
+            return (self._steps_to(c, dist), deg, round(self.grid.vbar(c), 9), c)
+
+        ranked = sorted(window, key=key)
+        if self.stepping_stones and ranked and self._steps_to(ranked[0], dist) == 2:
+            # The contour goes on diagonally: rather than a detour through a covered cell, step
+            # onto an open cell next to both (it must be covered anyway; its V̄ is within 2D).
+            goal = ranked[0]
+            stones = sorted(
+                (key(q), q)
+                for q in (_add(goal, d) for d in NEIGHBOURS)
+                if q in self.open and self.label.get(q) == cid and q not in self.deferred
+                and self._steps_to(q, dist) == 1
+            )
+            if stones:
+                ranked.insert(0, stones[0][1])
+        return ranked
+
+    # ------------------------------------------------------------------ holes and saddle lines
+    def _detect_holes(self, cell: Cell, old_field) -> None:
+        lo, f = self._field
+        dist = np.asarray(f.dist)
+        st = self.grid.states_in(lo, dist.shape[0], dist.shape[1])
+        passable = (st == FREE) | (st == COVERED)
+        n = _holes_count(passable)
+        if n == self._hole_count:
+            return
+        self._hole_count = n
+        holes = _find_holes(passable)
+        known = {c for h in self.holes for c in h}
+        fresh: list[tuple[Cell, ...]] = []
+        keep: list[tuple[Cell, ...]] = []
+        for h in holes:
+            cells = tuple(sorted((i + lo[0], j + lo[1]) for i, j in h))
+            if not any(st[i, j] == OBSTACLE for i, j in h):
+                continue  # a pocket of unknown cells, not an obstacle
+            keep.append(cells)
+            if not any(c in known for c in cells):
+                fresh.append(cells)
+        self.holes = keep
+        self._compute_saddles()
+        for cells in fresh:
+            decreased = 0
+            if old_field is not None:
+                decreased = _count_decreased(old_field, self._field, 0.1 * self.D)
+            self._emit(ev.InternalObstacle(cell, cells, decreased))
+            line = self._saddle_cells(self.holes.index(cells))
+            self._emit(ev.SaddleLine(cells[0], tuple(line)))
+            self._saddle_pending = True
+
+    def _compute_saddles(self) -> None:
+        lo, f = self._field
+        if not self.holes:
+            self._theta = None
+            self._saddle_edges = {}
+            self.grid.set_saddle_window(lo, np.zeros(np.shape(f.dist), dtype=bool))
+            return
+        thetas = []
+        for h in self.holes:
+            hx, hy = self._center(h[0])
+            thetas.append(_winding(f, self.grid.window_origin(lo), self.D, (hx, hy), self.grid.base))
+        theta = np.stack(thetas)
+        self._theta = (lo, theta)
+        mask = np.zeros(theta.shape[1:], dtype=bool)
+        edges: dict[tuple[Cell, Cell], None] = {}
+        reach = np.isfinite(np.asarray(f.dist))
+        for k in range(theta.shape[0]):
+            mask |= _saddle_mask(theta[k], reach)
+            for a, b in _saddle_pairs(theta[k], reach):
+                edges[((a[0] + lo[0], a[1] + lo[1]), (b[0] + lo[0], b[1] + lo[1]))] = None
+        self._saddle_edges = edges
+        self.grid.set_saddle_window(lo, mask)
+
+    def _saddle_cells(self, k: int) -> list[Cell]:
+        lo, theta = self._theta
+        lo_f, f = self._field
+        m = _saddle_mask(theta[k], np.isfinite(np.asarray(f.dist)))
+        ii, jj = np.nonzero(m)
+        return sorted((int(i) + lo[0], int(j) + lo[1]) for i, j in zip(ii, jj, strict=True))
+
+    def _edge_ok(self, a: Cell, b: Cell) -> bool:
+        """A step is allowed unless it crosses a saddle line (a virtual boundary)."""
+        if not self._virtual or not self._saddle_edges:
+            return True
+        return (min(a, b), max(a, b)) not in self._saddle_edges
+
+    def _across_saddle(self, p: Cell, q: Cell) -> bool:
+        if self._theta is None:
+            return False
+        lo, theta = self._theta
+        i, j = p[0] - lo[0], p[1] - lo[1]
+        a, b = q[0] - lo[0], q[1] - lo[1]
+        n, cols, rows = theta.shape
+        if not (0 <= i < cols and 0 <= j < rows and 0 <= a < cols and 0 <= b < rows):
+            return False
+        tp, tq = theta[:, i, j], theta[:, a, b]
+        ok = np.isfinite(tp) & np.isfinite(tq)
+        return bool(np.any(np.abs(tp[ok] - tq[ok]) > math.pi))
+
+    # ------------------------------------------------------------------ planning
+    def _plan_to(self, fixed: Cell | None, cands: list[Cell]) -> Action | None:
+        """An action towards the first candidate with a good direct path, else the best candidate
+        by any route (retreating along the cable first if needed); defers candidates with none."""
+        dist = None
+        for c in cands[:DIRECT_TRIES]:
+            path = self._direct_path(c)
+            if path is None:
+                continue
+            chk = check_path(self.cable, self.cell, path, self._center, self.limit)
+            if chk.ok and self._good_class(c, chk.final_length):
+                return self._travel(c, path, chk)
+        for c in cands:
+            opt = self._best_route(c)
+            if opt is None and self._saddle_edges:
+                self._virtual = False  # a saddle line in the way of every route: ignore it once
+                try:
+                    opt = self._best_route(c)
+                finally:
+                    self._virtual = True
+            if opt is None:
+                self.deferred[c] = None
+                continue
+            retreat, travel, chk = opt
+            if retreat:
+                self.commit = c
+                return self._retreat(retreat, "saddle_line" if self._saddle_pending else "cable")
+            return self._travel(c, travel, chk)
+        del dist
+        return None
+
+    def _direct_path(self, c: Cell, start: Cell | None = None) -> tuple[Cell, ...] | None:
+        start = self.cell if start is None else start
+        return shortest_path(start, c, self._covered, edge_ok=self._edge_ok)
+
+    def _best_route(self, c: Cell):
+        """(retreat leg, travel path, check) of the shortest acceptable route to c, or None.
+
+        Start points: here, then back along the cable to its last anchor, the one before, ..., S
+        (retreating unwinds the cable). From each, two ways on: the fewest-steps path, and the
+        steepest descent of V̄ from c joined where it is nearest (the geodesic's homotopy class, so
+        the cable arrives short). Routes are tried shortest first; the first that passes the cable
+        check and arrives in an acceptable class wins, else the shortest one passing the check.
+        """
+        chain = self._descent_chain(c)
+        starts: list[tuple[tuple[Cell, ...], Cell]] = [((), self.cell)]
+        anchors = self.cable_points()[1:-1]
+        legs: list[Cell] = []
+        here = self.cell
+        for k in range(len(anchors) - 1, -1, -1):
+            a_cell = self._anchor_cell(anchors, k)
+            if a_cell is None or a_cell == here:
+                continue
+            leg = shortest_path(here, a_cell, self._covered)
+            if leg is None:
+                continue
+            legs.extend(leg)
+            here = a_cell
+            starts.append((tuple(legs), here))
+        if here != (0, 0):
+            home = shortest_path(here, (0, 0), self._covered)
+            if home is not None:
+                starts.append((tuple(legs) + home, (0, 0)))
+        options: list[tuple[int, int, tuple[Cell, ...], tuple[Cell, ...]]] = []
+        for n, (retreat, x) in enumerate(starts):
+            seen = []
+            for travel in (self._direct_path(c, x), self._join_descent(x, chain)):
+                if travel is not None and travel not in seen:
+                    seen.append(travel)
+                    options.append((len(retreat) + len(travel), n, retreat, travel))
+        geo = self._geodesic_route(c)
+        if geo is not None:
+            options.append((len(geo[0]) + len(geo[1]), -1, geo[0], geo[1]))
+        options.sort(key=lambda o: (o[0], o[1]))
+        best_valid = None
+        for _, _, retreat, travel in options:
+            chk = check_path(self.cable, self.cell, retreat + travel, self._center, self.limit)
+            if not chk.ok:
+                continue
+            if self._good_class(c, chk.final_length):
+                return retreat, travel, chk
+            if best_valid is None:
+                best_valid = (retreat, travel, chk)
+        return best_valid
+
+    def _geodesic_route(self, c: Cell):
+        """Unwind the cable to where it leaves V̄'s shortest path to c, then follow that path's
+        bends: the paper's retreat along the cable followed by travel in the geodesic's class."""
+        lo, f = self._field
+        i, j = c[0] - lo[0], c[1] - lo[1]
+        if not (0 <= i < f.dist.shape[0] and 0 <= j < f.dist.shape[1]) or not np.isfinite(f.dist[i, j]):
+            return None
+        bends = self._bend_chain(int(f.parent[i, j]))
+        anchors = self.cable_points()[1:-1]
+        k = 0
+        while k < min(len(bends), len(anchors)) and math.dist(bends[k], anchors[k]) < 1e-6:
+            k += 1
+        if k == len(anchors) and k == len(bends):
+            return None  # the cable already follows the geodesic: the direct routes cover this
+        here = self.cell
+        retreat: list[Cell] = []
+        for a in range(len(anchors) - 1, k - 1, -1):
+            a_cell = self._anchor_cell(anchors, a)
+            if a_cell is None or a_cell == here:
+                continue
+            leg = shortest_path(here, a_cell, self._covered, line=(here, a_cell))
+            if leg is None:
+                return None
+            retreat.extend(leg)
+            here = a_cell
+        travel: list[Cell] = []
+        pts = [*bends[k:]]
+        for b in range(len(pts)):
+            b_cell = self._bend_cell(pts, b)
+            if b_cell is None or b_cell == here:
+                continue
+            leg = shortest_path(here, b_cell, self._covered, line=(here, b_cell), edge_ok=self._edge_ok)
+            if leg is None:
+                return None
+            travel.extend(leg)
+            here = b_cell
+        leg = shortest_path(here, c, self._covered, edge_ok=self._edge_ok) if here != c else ()
+        if leg is None:
+            return None
+        travel.extend(leg)
+        if not travel:
+            return None
+        return tuple(retreat), tuple(travel)
+
+    def _bend_chain(self, node: int) -> list[Point]:
+        """Bend points (metres) of the shortest path from S ending at `node` (-1: none)."""
+        lo, f = self._field
+        if getattr(self, "_npar_for", None) is not f:
+            nodes = np.asarray(f.nodes, dtype=float).reshape(-1, 2)
+            self._npar = _node_parents(
+                np.vstack([np.asarray(self.grid.base).reshape(1, 2), nodes]),
+                np.concatenate([[0.0], np.asarray(f.node_dist, dtype=float)]),
+            )
+            self._npar_for = f
+        out: list[Point] = []
+        nodes = np.asarray(f.nodes, dtype=float).reshape(-1, 2)
+        k = node + 1  # extended index (0 = S)
+        for _ in range(len(nodes) + 1):
+            if k <= 0:
+                break
+            out.append((float(nodes[k - 1, 0]), float(nodes[k - 1, 1])))
+            k = int(self._npar[k])
+        out.reverse()
+        return out
+
+    def _bend_cell(self, pts: list[Point], b: int) -> Cell | None:
+        """The covered cell round bend b: diagonal to its single blocked cell (where a path bending
+        there passes), else the nearest covered one."""
+        bx, by = pts[b]
+        around = []
+        for dx in (-0.5, 0.5):
+            for dy in (-0.5, 0.5):
+                around.append(self.grid.cell_of(bx + dx * self.D, by + dy * self.D))
+        blocked = [q for q in around if not self.grid.is_passable(q)]
+        if len(blocked) == 1:
+            q = blocked[0]
+            diag = (2 * self.grid.cell_of(bx, by)[0] - q[0], 0)  # placeholder, replaced below
+            del diag
+            cx, cy = self.grid.cell_center(q)
+            opp = self.grid.cell_of(2 * bx - cx, 2 * by - cy)
+            if self._covered(opp):
+                return opp
+        cands = sorted(q for q in around if self._covered(q))
+        return cands[0] if cands else None
+
+    def _descent_chain(self, c: Cell) -> list[Cell] | None:
+        """c, then downhill in V̄ through covered cells to S (None if it gets stuck)."""
+        chain = [c]
+        here = c
+        for _ in range(100000):
+            if here == (0, 0):
+                return chain
+            v = self.grid.vbar(here)
+            best = None
+            for d in NEIGHBOURS:
+                q = _add(here, d)
+                if self._covered(q):
+                    key = (self.grid.vbar(q), q)
+                    if key[0] < v - 1e-9 and (best is None or key < best):
+                        best = key
+            if best is None:
+                return None
+            here = best[1]
+            chain.append(here)
+        return None
+
+    def _join_descent(self, x: Cell, chain: list[Cell] | None) -> tuple[Cell, ...] | None:
+        """x -> the nearest cell of the descent chain -> up the chain to its head."""
+        if chain is None:
+            return None
+        dist = bfs(x, self._covered, self._edge_ok)
+        best = None
+        for i in range(1, len(chain)):
+            if chain[i] in dist:
+                key = (dist[chain[i]] + i, i)
+                if best is None or key < best:
+                    best = key
+        if best is None:
+            return None
+        i = best[1]
+        lead = shortest_path(x, chain[i], self._covered, edge_ok=self._edge_ok) if x != chain[i] else ()
+        if lead is None:
+            return None
+        return tuple(lead) + tuple(reversed(chain[:i]))
+
+    def _good_class(self, c: Cell, cable_m: float) -> bool:
+        """Whether arriving at c with this much cable is acceptable without retreating first."""
+        v = self.grid.vbar(c)
+        return cable_m <= v + max(self.class_tol, self.slack_share * (self.limit - v))
+
+    def _anchor_cell(self, anchors: list[Point], k: int) -> Cell | None:
+        """The covered cell at anchor k on the side the cable arrives from."""
+        ax, ay = anchors[k]
+        nxt = anchors[k + 1] if k + 1 < len(anchors) else self._center(self.cell)
+        vx, vy = nxt[0] - ax, nxt[1] - ay
+        n = math.hypot(vx, vy) or 1.0
+        px, py = ax + 0.5 * self.D * vx / n, ay + 0.5 * self.D * vy / n
+        best = None
+        for dx in (-0.5, 0.5):
+            for dy in (-0.5, 0.5):
+                c = self.grid.cell_of(ax + dx * self.D, ay + dy * self.D)
+                if not self._covered(c):
+                    continue
+                cx, cy = self._center(c)
+                key = ((cx - px) ** 2 + (cy - py) ** 2, c)
+                if best is None or key < best:
+                    best = key
+        return None if best is None else best[1]
+
+    def _travel(self, c: Cell, path: tuple[Cell, ...], chk) -> Action:
+        self._emit(ev.Extract(c, self.grid.vbar(c), self.label.get(c, -1)))
+        self._emit(ev.Travel(c, path, len(path) * self.D, chk.final_length))
+        self.plan = list(path)
+        self.commit = None
+        return Action("travel", path, c)
+
+    def _retreat(self, path: tuple[Cell, ...], reason: str) -> Action:
+        chk = check_path(self.cable, self.cell, path, self._center, math.inf)
+        self._emit(ev.Retreat(path[-1], reason, path, chk.final_length))
+        if reason == "saddle_line":
+            self._saddle_pending = False
+        self.plan = list(path)
+        return Action("retreat", path, path[-1])
+
+    def _home_path(self) -> tuple[Cell, ...] | None:
+        """Back along the cable: through its anchors in reverse order, then to S."""
+        anchors = self.cable_points()[1:-1]
+        legs: list[Cell] = []
+        here = self.cell
+        for k in range(len(anchors) - 1, -1, -1):
+            a_cell = self._anchor_cell(anchors, k)
+            if a_cell is None or a_cell == here:
+                continue
+            leg = shortest_path(here, a_cell, self._covered)
+            if leg is None:
+                continue
+            legs.extend(leg)
+            here = a_cell
+        leg = shortest_path(here, (0, 0), self._covered)
+        if leg is None:
+            return None
+        return tuple(legs) + leg
+
+    def _final_phase(self) -> Action | None:
+        """O has no cell left to try: pick up stragglers, retry deferred cells from S, go home."""
+        # Safety net: a known free cell next to a covered one that is in neither list (held back by
+        # a virtual boundary, or dropped from a sub-list) is opened now rather than lost.
+        strays = [c for c in self.grid.cells_with(FREE)
+                  if c not in self.open and c not in self.unreach and c not in self.dropped
+                  and any(self._covered(_add(c, d)) for d in NEIGHBOURS)]
+        if strays:
+            cid = self._new_corridor()
+            self.stack.append(cid)
+            for c in strays:
+                self._open_cell(c, cid)
+            if any(c in self.open for c in strays):
+                return None
+        at_home = self.cell == (0, 0) and self.cable_length() < 1e-6
+        if self.deferred:
+            if not at_home:
+                path = self._home_path()
+                if path is not None and path:
+                    return self._retreat(path, "home")
+            for c in list(self.deferred):
+                if c in self._home_tried:
+                    del self.deferred[c]
+                    self.open.pop(c, None)
+                    self.dropped[c] = None
+                    self._emit(ev.Unreachable(c, self.grid.vbar(c), "no_path"))
+                else:
+                    self._home_tried[c] = None
+            self.deferred.clear()
+            if self.open:
+                return None
+        if not at_home:
+            path = self._home_path()
+            if path:
+                return self._retreat(path, "home")
+        self._done = True
+        self._emit(ev.Done(self.grid.count(COVERED), self.path_m, len(self.unreach) + len(self.dropped)))
+        return None
+
+
+# ---------------------------------------------------------------------- array helpers
+def _holes_count(passable: np.ndarray) -> int:
+    """Holes of the (4-connected, single-component) passable set: 1 - Euler number (Gray's
+    bit-quad counts for 4-connectivity), all vectorised."""
+    p = np.pad(passable.astype(np.int8), 1)
+    a, b, c, d = p[:-1, :-1], p[1:, :-1], p[:-1, 1:], p[1:, 1:]
+    s = a + b + c + d
+    q1 = int(np.count_nonzero(s == 1))
+    q3 = int(np.count_nonzero(s == 3))
+    qd = int(np.count_nonzero((s == 2) & (a == d)))
+    euler = (q1 - q3 + 2 * qd) // 4
+    return max(0, 1 - euler)
+
+
+def _find_holes(passable: np.ndarray) -> list[list[tuple[int, int]]]:
+    """8-connected components of non-passable cells not connected to the window border."""
+    cols, rows = passable.shape
+    seen = np.zeros_like(passable, dtype=bool)
+    holes = []
+    for i in range(cols):
+        for j in range(rows):
+            if passable[i, j] or seen[i, j]:
+                continue
+            comp = [(i, j)]
+            seen[i, j] = True
+            border = False
+            queue = deque([(i, j)])
+            while queue:
+                x, y = queue.popleft()
+                if x in (0, cols - 1) or y in (0, rows - 1):
+                    border = True
+                for dx, dy in EIGHT:
+                    u, v = x + dx, y + dy
+                    if 0 <= u < cols and 0 <= v < rows and not passable[u, v] and not seen[u, v]:
+                        seen[u, v] = True
+                        comp.append((u, v))
+                        queue.append((u, v))
+            if not border:
+                holes.append(comp)
+    return holes
+
+
+def _count_decreased(old_field, new_field, eps: float) -> int:
+    lo0, f0 = old_field
+    lo1, f1 = new_field
+    d1 = np.asarray(f1.dist)
+    d0 = np.asarray(f0.dist)
+    ox, oy = lo0[0] - lo1[0], lo0[1] - lo1[1]
+    if ox < 0 or oy < 0:
+        return 0
+    sub = d1[ox : ox + d0.shape[0], oy : oy + d0.shape[1]]
+    if sub.shape != d0.shape:
+        return 0
+    ok = np.isfinite(d0) & np.isfinite(sub)
+    return int(np.count_nonzero(sub[ok] < d0[ok] - eps))
+
+
+def _winding(field, origin: Point, d: float, h: Point, source: Point) -> np.ndarray:
+    """Angle swept around point h by the shortest path from S to each cell centre (inf where
+    unreachable): the sum of the signed angles of its straight pieces, each under pi."""
+    nodes = np.vstack([np.asarray(source, dtype=float).reshape(1, 2),
+                       np.asarray(field.nodes, dtype=float).reshape(-1, 2)])
+    nd = np.concatenate([[0.0], np.asarray(field.node_dist, dtype=float)])
+    npar = _node_parents(nodes, nd)
+    ang = np.full(len(nodes), np.inf)
+    ang[0] = 0.0
+    for i in np.argsort(nd, kind="stable"):
+        p = npar[i]
+        if p >= 0 and np.isfinite(ang[p]):
+            ang[i] = ang[p] + _signed_angle(h, nodes[p], nodes[i])
+    dist = np.asarray(field.dist, dtype=float)
+    parent = np.asarray(field.parent).astype(int) + 1  # -1 (straight from S) -> index 0 = S
+    cols, rows = dist.shape
+    xs = origin[0] + (np.arange(cols) + 0.5) * d
+    ys = origin[1] + (np.arange(rows) + 0.5) * d
+    cx, cy = np.meshgrid(xs, ys, indexing="ij")
+    ok = np.isfinite(dist)
+    out = np.full(dist.shape, np.inf)
+    pi_ = parent[ok]
+    px, py = nodes[pi_, 0], nodes[pi_, 1]
+    a0 = np.arctan2(py - h[1], px - h[0])
+    a1 = np.arctan2(cy[ok] - h[1], cx[ok] - h[0])
+    da = (a1 - a0 + math.pi) % (2 * math.pi) - math.pi
+    out[ok] = ang[pi_] + da
+    return out
+
+
+def _signed_angle(h: Point, a, b) -> float:
+    a0 = math.atan2(a[1] - h[1], a[0] - h[0])
+    a1 = math.atan2(b[1] - h[1], b[0] - h[0])
+    return (a1 - a0 + math.pi) % (2 * math.pi) - math.pi
+
+
+def _node_parents(nodes: np.ndarray, nd: np.ndarray) -> np.ndarray:
+    """Each node's predecessor on its shortest path: the node j with nd[j] + |n_j n_i| == nd[i]
+    (the geodesic is exact, so the match is exact up to rounding); -1 for the source."""
+    k = len(nodes)
+    out = np.full(k, -1, dtype=int)
+    if k == 0:
+        return out
+    diff = nodes[:, None, :] - nodes[None, :, :]
+    dd = np.hypot(diff[..., 0], diff[..., 1])  # dd[i, j] = |n_i - n_j|
+    cand = nd[None, :] + dd  # via j
+    for i in range(k):
+        if i == 0 or not np.isfinite(nd[i]):
+            continue
+        err = np.abs(cand[i] - nd[i])
+        err[i] = np.inf
+        err[nd >= nd[i] - 1e-12] = np.inf  # predecessors are strictly closer to S
+        j = int(np.argmin(err))
+        if err[j] < 1e-6:
+            out[i] = j
+    return out
+
+
+def _saddle_pairs(theta: np.ndarray, reachable: np.ndarray) -> list[tuple[Cell, Cell]]:
+    """4-adjacent (lower, higher) index pairs whose shortest paths wind differently round a hole."""
+    t = np.where(reachable, theta, np.nan)
+    out: list[tuple[Cell, Cell]] = []
+    with np.errstate(invalid="ignore"):
+        ii, jj = np.nonzero(np.abs(t[1:, :] - t[:-1, :]) > math.pi)
+        out += [((int(i), int(j)), (int(i) + 1, int(j))) for i, j in zip(ii, jj, strict=True)]
+        ii, jj = np.nonzero(np.abs(t[:, 1:] - t[:, :-1]) > math.pi)
+        out += [((int(i), int(j)), (int(i), int(j) + 1)) for i, j in zip(ii, jj, strict=True)]
+    return sorted(out)
+
+
+def _saddle_mask(theta: np.ndarray, reachable: np.ndarray) -> np.ndarray:
+    """Cells with a 4-neighbour whose shortest path winds the other way round the hole."""
+    mask = np.zeros(theta.shape, dtype=bool)
+    t = np.where(reachable, theta, np.nan)
+    for axis in (0, 1):
+        a = np.take(t, range(0, t.shape[axis] - 1), axis=axis)
+        b = np.take(t, range(1, t.shape[axis]), axis=axis)
+        with np.errstate(invalid="ignore"):
+            jump = np.abs(a - b) > math.pi
+        if axis == 0:
+            mask[:-1, :] |= jump
+            mask[1:, :] |= jump
+        else:
+            mask[:, :-1] |= jump
+            mask[:, 1:] |= jump
+    return mask

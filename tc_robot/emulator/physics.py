@@ -1,0 +1,412 @@
+"""Rigid-body physics of the Create: differential drive, collisions, sensors and battery.
+
+Sans-I/O: `propose(dt, targets)` computes where one step would take the robot, the caller may veto
+it (the tether holds the robot at L), then `commit()` or `hold()`. Sensors are computed lazily when
+the OI machine reads them (`sensor_value`), so a 5 ms step costs little when nothing is asked.
+
+Choices (the spec gives no numbers for these):
+- Acceleration 1.0 m/s^2, applied to both wheels with one scale factor so an arc keeps its shape
+  while ramping; 500 mm/s is reached in 0.5 s, roughly what a loaded Create 2 does on a hard floor.
+- The ~28.5 mm/s speed-controller resolution is not modelled (commanded speeds are reached exactly).
+- The robot is a disc of diameter min(profile.robot_diameter_m, 0.96 D) so it fits a free cell.
+- Contact: a step that would bring the disc into a wall is cut at the contact point and the wheels
+  stall (encoders stop); moves that do not reduce the clearance (sliding, backing off, spinning)
+  are always allowed.
+- Bumper: contacts within +-15 deg of the heading press both switches, up to +-90 deg the one on
+  that side; the rear has no bumper.
+- Light bumpers (Create 2) look out at +72, +45, +15, -15, -45, -72 deg (left to right, packets
+  46-51); the signal is 4095*exp(-d/40 mm) of the gap d to the nearest wall along the ray (0 beyond
+  0.25 m); a bit of packet 45 is set when d < 50 mm. The wall sensor (8, 27) looks right (-90 deg).
+- Cliff sensors at +60, +20, -20, -60 deg on the bumper rim; a world's drop polygons are cliffs. A
+  robot whose centre is over a drop has fallen: both wheel drops set, no further motion.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from tc_robot.core.oi import packets as P
+from tc_robot.emulator.noise import NoiseModel
+
+ACCEL_MM_S2 = 1000.0
+CONTACT_MARGIN_M = 0.001
+LIGHT_ANGLES = tuple(math.radians(a) for a in (72, 45, 15, -15, -45, -72))
+LIGHT_RANGE_M = 0.25
+LIGHT_SCALE_M = 0.040
+LIGHT_BIT_M = 0.050
+WALL_ANGLE = math.radians(-90)
+CLIFF_ANGLES = tuple(math.radians(a) for a in (60, 20, -20, -60))
+BUMP_BOTH_RAD = math.radians(15)
+BUCKET_M = 0.5
+STALL_OVERCURRENT_S = 0.5
+
+
+def _wrap(a: float) -> float:
+    a = math.fmod(a + math.pi, 2 * math.pi)
+    if a <= 0:
+        a += 2 * math.pi
+    return a - math.pi
+
+
+class SegmentIndex:
+    """Wall segments bucketed on a coarse grid, for nearest-wall and ray queries near the robot."""
+
+    def __init__(self, polygons) -> None:
+        self.segments: list[tuple[float, float, float, float]] = []
+        for poly in polygons:
+            n = len(poly)
+            for i in range(n):
+                (ax, ay), (bx, by) = poly[i], poly[(i + 1) % n]
+                self.segments.append((float(ax), float(ay), float(bx), float(by)))
+        self._buckets: dict[tuple[int, int], list[int]] = {}
+        for k, (ax, ay, bx, by) in enumerate(self.segments):
+            for i in range(math.floor(min(ax, bx) / BUCKET_M), math.floor(max(ax, bx) / BUCKET_M) + 1):
+                for j in range(math.floor(min(ay, by) / BUCKET_M), math.floor(max(ay, by) / BUCKET_M) + 1):
+                    self._buckets.setdefault((i, j), []).append(k)
+
+    def near(self, x: float, y: float, rad: float) -> list[tuple[float, float, float, float]]:
+        found: set[int] = set()
+        b = self._buckets
+        for i in range(math.floor((x - rad) / BUCKET_M), math.floor((x + rad) / BUCKET_M) + 1):
+            for j in range(math.floor((y - rad) / BUCKET_M), math.floor((y + rad) / BUCKET_M) + 1):
+                ks = b.get((i, j))
+                if ks:
+                    found.update(ks)
+        segs = self.segments
+        return [segs[k] for k in found]
+
+
+def nearest_on_segments(x: float, y: float, segs) -> tuple[float, float, float]:
+    """(distance, px, py): the nearest point of the segments to (x, y); inf when there are none."""
+    best = (math.inf, x, y)
+    for ax, ay, bx, by in segs:
+        dx, dy = bx - ax, by - ay
+        ll = dx * dx + dy * dy
+        u = 0.0 if ll == 0 else max(0.0, min(1.0, ((x - ax) * dx + (y - ay) * dy) / ll))
+        px, py = ax + u * dx, ay + u * dy
+        d = math.hypot(x - px, y - py)
+        if d < best[0]:
+            best = (d, px, py)
+    return best
+
+
+def ray_hit(x: float, y: float, angle: float, segs, max_range: float) -> float:
+    """Distance along the ray to the first segment, or inf beyond max_range."""
+    cx, cy = math.cos(angle), math.sin(angle)
+    best = math.inf
+    for ax, ay, bx, by in segs:
+        ex, ey = bx - ax, by - ay
+        den = cx * ey - cy * ex
+        if den == 0:
+            continue
+        wx, wy = ax - x, ay - y
+        s = (wx * ey - wy * ex) / den  # along the ray
+        u = (wx * cy - wy * cx) / den  # along the segment
+        if 0 <= s < best and 0.0 <= u <= 1.0:
+            best = s
+    return best if best <= max_range else math.inf
+
+
+def point_in_polygon(x: float, y: float, poly) -> bool:
+    inside = False
+    n = len(poly)
+    for i in range(n):
+        (x0, y0), (x1, y1) = poly[i], poly[(i + 1) % n]
+        if (y0 > y) != (y1 > y) and x < x0 + (y - y0) * (x1 - x0) / (y1 - y0):
+            inside = not inside
+    return inside
+
+
+@dataclass
+class Proposal:
+    """One physics step as it would happen if nothing holds the robot back."""
+
+    x: float
+    y: float
+    theta: float
+    right_mm: float  # wheel surface travel (what the encoders count)
+    left_mm: float
+    contact: bool  # the step was cut short at a wall
+
+
+class Physics:
+    """The true robot: pose, wheel speeds, contacts, battery; sensor values on demand."""
+
+    def __init__(self, world, profile, noise: NoiseModel, pose: tuple[float, float, float]) -> None:
+        self.world = world
+        self.profile = profile
+        self.noise = noise
+        self.x, self.y, self.theta = (float(v) for v in pose)
+        self.radius = min(profile.robot_diameter_m, 0.96 * world.cell_size) / 2.0
+        self.base_m = profile.wheel_base_m
+        self.true_base_m = profile.wheel_base_m * noise.base_scale
+        self.vr = 0.0  # actual wheel surface speeds, mm/s
+        self.vl = 0.0
+        self.index = SegmentIndex(world.walls())
+        self.drops = tuple(world.drops)
+        self.search_m = self.radius + LIGHT_RANGE_M + 0.05
+        self._lb = -math.inf  # lower bound on clearance at (_lbx, _lby)
+        self._lbx = self._lby = 0.0
+        self.contact = False
+        self.contact_angle = 0.0  # direction of the contact relative to the heading
+        self.stalled = False
+        self.stall_time = 0.0
+        self.fallen = False
+        self.forward_progress = False
+        self.injected_drops = 0  # wheel-drop bits forced by fault injection
+        self.injected_cliff = False
+        self.charger = False
+        self.capacity_mah = 2696.0
+        self.charge_mah = 2500.0
+        self.current_ma = -180.0
+        self.steps = 0
+        self._cache_step = -1
+        self._cache: dict[str, object] = {}
+        self._getters = self._make_getters()
+        self._update_contact()
+
+    # ---- motion --------------------------------------------------------------------------------
+    def ramp(self, dt: float, target_r: float, target_l: float) -> None:
+        """Move the actual wheel speeds toward the targets under the acceleration limit."""
+        dr, dl = target_r - self.vr, target_l - self.vl
+        big = max(abs(dr), abs(dl))
+        if big == 0:
+            return
+        k = min(1.0, ACCEL_MM_S2 * dt / big)
+        self.vr += k * dr
+        self.vl += k * dl
+
+    def brake(self) -> None:
+        """Safe mode's reflex stop: the motors are switched off at once."""
+        self.vr = self.vl = 0.0
+
+    @property
+    def moving(self) -> bool:
+        return self.vr != 0.0 or self.vl != 0.0
+
+    def propose(self, dt: float) -> Proposal:
+        """The step the current wheel speeds make, cut at a wall contact (no interpenetration)."""
+        if self.fallen:
+            return Proposal(self.x, self.y, self.theta, 0.0, 0.0, False)
+        rmm, lmm = self.vr * dt, self.vl * dt
+        gr, gl = self.noise.ground_travel(rmm / 1000.0, lmm / 1000.0)
+        ds = (gr + gl) / 2.0
+        dth = (gr - gl) / self.true_base_m
+        mid = self.theta + dth / 2.0
+        nx, ny = self.x + ds * math.cos(mid), self.y + ds * math.sin(mid)
+        need = self.radius
+        if self._lb - math.hypot(nx - self._lbx, ny - self._lby) >= need:
+            return Proposal(nx, ny, _wrap(self.theta + dth), rmm, lmm, False)  # far from every wall
+        segs = self._near()  # within r + 0.3 m of here: covers any one step
+        here = min(nearest_on_segments(self.x, self.y, segs)[0], self.search_m)
+
+        def free(x: float, y: float) -> bool:
+            # Touching no wall, or no closer to one than now (sliding along it or backing off).
+            there = nearest_on_segments(x, y, segs)[0]
+            return there >= need or there >= here - 1e-12
+
+        if free(nx, ny):
+            return Proposal(nx, ny, _wrap(self.theta + dth), rmm, lmm, False)
+        # Bisect for the contact point along the step.
+        lo, hi = 0.0, 1.0
+        for _ in range(10):
+            f = (lo + hi) / 2.0
+            m = self.theta + f * dth / 2.0
+            if free(self.x + f * ds * math.cos(m), self.y + f * ds * math.sin(m)):
+                lo = f
+            else:
+                hi = f
+        m = self.theta + lo * dth / 2.0
+        return Proposal(
+            self.x + lo * ds * math.cos(m),
+            self.y + lo * ds * math.sin(m),
+            _wrap(self.theta + lo * dth),
+            rmm * lo,
+            lmm * lo,
+            True,
+        )
+
+    def commit(self, p: Proposal, dt: float) -> None:
+        dist = math.hypot(p.x - self.x, p.y - self.y)
+        fwd = (p.x - self.x) * math.cos(self.theta) + (p.y - self.y) * math.sin(self.theta)
+        self.forward_progress = fwd > 0.002 * dt  # > 2 mm/s ahead
+        self.x, self.y, self.theta = p.x, p.y, p.theta
+        if p.contact:
+            self._stall(dt)
+        else:
+            self.stalled = False
+            self.stall_time = 0.0
+        self.steps += 1
+        if dist > 0 or p.contact:
+            self._update_contact()
+        if self.drops and any(point_in_polygon(self.x, self.y, d) for d in self.drops):
+            self.fallen = True
+            self.brake()
+        self._battery(dt)
+
+    def hold(self, dt: float) -> None:
+        """The step was vetoed (tether at L): the robot stays, its wheels stall."""
+        self.forward_progress = False
+        self._stall(dt)
+        self.steps += 1
+        self._battery(dt)
+
+    def _stall(self, dt: float) -> None:
+        self.stalled = True
+        self.stall_time += dt
+        self.vr = self.vl = 0.0
+
+    def _clear_beyond(self, d: float) -> bool:
+        """True when the lower bound proves no wall within d of the centre (no query needed)."""
+        return self._lb - math.hypot(self.x - self._lbx, self.y - self._lby) > d + 1e-9
+
+    def _near(self):
+        """Walls within sensing range of the robot (cached per step)."""
+        segs = self._cached("near")
+        if segs is None:
+            segs = self._cache["near"] = self.index.near(self.x, self.y, self.search_m)
+        return segs
+
+    def _update_contact(self) -> None:
+        if self._clear_beyond(self.radius + CONTACT_MARGIN_M):
+            self.contact = False
+            return
+        segs = self._near()
+        d, px, py = nearest_on_segments(self.x, self.y, segs)
+        self._lb, self._lbx, self._lby = min(d, self.search_m), self.x, self.y
+        self.contact = d <= self.radius + CONTACT_MARGIN_M
+        if self.contact:
+            self.contact_angle = _wrap(math.atan2(py - self.y, px - self.x) - self.theta)
+
+    def _battery(self, dt: float) -> None:
+        # Idle electronics ~180 mA plus ~0.6 mA per mm/s of wheel speed; a stalled motor draws ~1 A.
+        motor = 0.6 * (abs(self.vr) + abs(self.vl)) + (1000.0 if self.stalled else 0.0)
+        self.current_ma = -(180.0 + motor)
+        self.charge_mah = max(0.0, self.charge_mah + self.current_ma * dt / 3600.0)
+
+    # ---- sensors -------------------------------------------------------------------------------
+    @property
+    def bumps(self) -> tuple[bool, bool]:
+        """(left, right) bumper switches."""
+        if not self.contact:
+            return False, False
+        a = self.contact_angle
+        if abs(a) <= BUMP_BOTH_RAD:
+            return True, True
+        if abs(a) > math.pi / 2:
+            return False, False
+        return a > 0, a < 0
+
+    def cliffs(self) -> tuple[bool, bool, bool, bool]:
+        """(left, front left, front right, right) over a drop."""
+        c = self._cached("cliff")
+        if c is None:
+            if self.drops:
+                r = self.radius * 0.95
+                c = tuple(
+                    any(
+                        point_in_polygon(
+                            self.x + r * math.cos(self.theta + a), self.y + r * math.sin(self.theta + a), d
+                        )
+                        for d in self.drops
+                    )
+                    for a in CLIFF_ANGLES
+                )
+            else:
+                c = (False, False, False, False)
+            if self.injected_cliff:
+                c = (True, True, True, True)
+            self._cache["cliff"] = c
+        return c  # type: ignore[return-value]
+
+    def any_cliff(self) -> bool:
+        return self.injected_cliff or (bool(self.drops) and any(self.cliffs()))
+
+    def wheel_drops(self) -> int:
+        bits = self.injected_drops
+        if self.fallen:
+            bits |= P.DROP_LEFT | P.DROP_RIGHT
+        return bits
+
+    def gaps(self) -> tuple[float, ...]:
+        """Gap (m) from the bumper to the nearest wall along the 6 light rays and the wall ray."""
+        g = self._cached("gaps")
+        if g is None and self._clear_beyond(self.radius + LIGHT_RANGE_M):
+            g = self._cache["gaps"] = (math.inf,) * 7
+        if g is None:
+            segs = self._near()
+            r = self.radius
+            g = tuple(
+                ray_hit(self.x, self.y, self.theta + a, segs, r + LIGHT_RANGE_M) - r
+                for a in (*LIGHT_ANGLES, WALL_ANGLE)
+            )
+            self._cache["gaps"] = g
+        return g  # type: ignore[return-value]
+
+    def _cached(self, key: str):
+        if self._cache_step != self.steps:
+            self._cache.clear()
+            self._cache_step = self.steps
+        return self._cache.get(key)
+
+    def _light_signal(self, gap: float) -> float:
+        if not math.isfinite(gap):
+            return 0.0
+        return 4095.0 * math.exp(-max(0.0, gap) / LIGHT_SCALE_M)
+
+    def sensor_value(self, pid: int) -> int:
+        """Raw value of a leaf packet the firmware reads from the hardware."""
+        return self.sensor_getter(pid)()
+
+    def sensor_getter(self, pid: int):
+        """A no-argument function returning the raw value of leaf packet `pid` (0 if not modelled)."""
+        fn = self._getters.get(pid)
+        return fn if fn is not None else _zero
+
+    def _make_getters(self) -> dict:
+        noise = self.noise
+        light = self._light_signal
+        wall_hi = 1023 if self.profile.has_light_bumper else 4095
+
+        def bumps_drops() -> int:
+            left, right = self.bumps
+            return (P.BUMP_RIGHT if right else 0) | (P.BUMP_LEFT if left else 0) | self.wheel_drops()
+
+        def overcurrent() -> int:
+            if self.stalled and self.stall_time >= STALL_OVERCURRENT_S:
+                return P.OVERCURRENT_LEFT_WHEEL | P.OVERCURRENT_RIGHT_WHEEL
+            return 0
+
+        def light_bits() -> int:
+            gaps = self.gaps()
+            return sum(bit for bit, g in zip(P.LIGHT_BUMP_BITS, gaps[:6], strict=True) if g < LIGHT_BIT_M)
+
+        g = {
+            7: bumps_drops,
+            8: lambda: int(self.gaps()[6] < LIGHT_BIT_M),
+            14: overcurrent,
+            21: lambda: P.CHARGING_TRICKLE if self.charger else P.CHARGING_NOT,
+            22: lambda: int(14000 + 2400 * self.charge_mah / self.capacity_mah + 0.5 * self.current_ma),
+            23: lambda: int(self.current_ma),
+            24: lambda: 25,
+            25: lambda: int(self.charge_mah),
+            26: lambda: int(self.capacity_mah),
+            27: lambda: noise.analog(light(self.gaps()[6]) * wall_hi / 4095, wall_hi),
+            34: lambda: P.CHARGER_INTERNAL if self.charger else 0,
+            45: light_bits,
+            54: lambda: int(1000 if self.stalled else 60 + 0.4 * abs(self.vl)),
+            55: lambda: int(1000 if self.stalled else 60 + 0.4 * abs(self.vr)),
+            58: lambda: P.STASIS_TOGGLING if self.forward_progress else 0,
+        }
+        for k in range(4):
+            g[9 + k] = lambda k=k: int(self.cliffs()[k])
+            g[28 + k] = lambda k=k: noise.analog(40.0 if self.cliffs()[k] else 2600.0)
+        for k in range(6):
+            g[46 + k] = lambda k=k: noise.analog(light(self.gaps()[k]))
+        # Dirt, unused, IR (the OI applies the profile's "none" value), buttons, brushes: 0.
+        return g
+
+
+def _zero() -> int:
+    return 0

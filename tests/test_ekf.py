@@ -1,0 +1,193 @@
+"""Localizer: encoder wrap, measurement models and Jacobians, gating of a snagged cable, consistency,
+and a golden numeric run that pins filterpy's behaviour."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tc_robot.core import odometry_model as om
+from tc_robot.core.calibration import Calibration
+from tc_robot.core.ekf import Localizer, bearing_model, payout_model
+from tc_robot.core.profiles import load_profile
+
+PROFILE = load_profile("create2")
+MPC = PROFILE.metres_per_count
+CAL = Calibration(sigma_payout_m=0.02, sigma_bearing_rad=0.05, k_dist=1e-4, k_rot=1e-3, k_slip=1e-4)
+
+
+def enc(left: int, right: int) -> dict[int, int]:
+    # Packets 43/44 are signed 16-bit on the wire (C2-OI); keep the values in that range.
+    def s16(v: int) -> int:
+        return ((v + 32768) & 0xFFFF) - 32768
+
+    return {43: s16(left), 44: s16(right)}
+
+
+def test_first_frame_only_sets_the_reference():
+    loc = Localizer(PROFILE, CAL, (0.0, 0.0))
+    loc.on_odometry(enc(12345, -2000), 0.0)
+    assert loc.pose == (0.0, 0.0, 0.0)
+    loc.on_odometry(enc(12345 + 100, -2000 + 100), 0.015)
+    assert loc.pose[0] == pytest.approx(100 * MPC)
+
+
+@pytest.mark.parametrize("start,step", [(32760, 20), (-32760, -20), (65530, 12), (5, -12)])
+def test_encoder_wrap_both_directions(start, step):
+    loc = Localizer(PROFILE, CAL, (1.0, 1.0))
+    loc.on_odometry(enc(start, start), 0.0)
+    loc.on_odometry(enc(start + step, start + step), 0.015)
+    assert loc.pose[0] == pytest.approx(1.0 + step * MPC, abs=1e-12)
+    assert loc.odometry_only_pose[0] == pytest.approx(1.0 + step * MPC, abs=1e-12)
+
+
+def test_parked_robot_covariance_does_not_grow():
+    loc = Localizer(PROFILE, CAL, (0.0, 0.0))
+    for i in range(500):
+        loc.on_odometry(enc(777, 777), i * 0.015)
+    np.testing.assert_array_equal(loc.cov, np.diag([1e-4, 1e-4, 4e-4]))
+
+
+def _fd(fun, x0, eps=1e-7):
+    x0 = np.asarray(x0, dtype=float)
+    return np.array([(fun(x0 + e) - fun(x0 - e)) / (2 * eps) for e in np.eye(len(x0)) * eps])
+
+
+def test_payout_model_and_jacobian():
+    corners = [(0.0, 0.0), (2.0, 0.0), (2.0, 1.5)]
+    x = np.array([3.0, 3.0, 0.4])
+    h, H = payout_model(x, corners)
+    assert h == pytest.approx(2.0 + 1.5 + math.hypot(1.0, 1.5))
+    np.testing.assert_allclose(H, _fd(lambda v: payout_model(v, corners)[0], x), atol=1e-7)
+
+
+@pytest.mark.parametrize("theta", [0.3, math.pi - 1e-3, -math.pi + 1e-3])
+def test_bearing_model_and_jacobian(theta):
+    c = (0.5, -1.0)
+    x = np.array([1.5, 0.2, theta])
+    h, H = bearing_model(x, c)
+    assert h == pytest.approx(om.wrap_angle(math.atan2(-1.2, -1.0) - theta))
+    # Differentiate the unwrapped angle (the wrap is a constant offset locally).
+    fd = _fd(lambda v: math.atan2(c[1] - v[1], c[0] - v[0]) - v[2], x)
+    np.testing.assert_allclose(H, fd, atol=1e-7)
+
+
+def _drive_out(loc: Localizer, counts: int, steps: int = 50) -> None:
+    loc.on_odometry(enc(0, 0), 0.0)
+    for i in range(1, steps + 1):
+        loc.on_odometry(enc(i * counts // steps, i * counts // steps), i * 0.015)
+
+
+def test_payout_update_pulls_range_and_shrinks_variance():
+    loc = Localizer(PROFILE, CAL, (0.0, 0.0))
+    _drive_out(loc, 4000)  # about 1.78 m along +x
+    x_before, var_before = loc.pose[0], loc.cov[0, 0]
+    res = loc.on_payout(x_before + 0.03, [(0.0, 0.0)], 1.0)
+    assert res.accepted and res.innovation == pytest.approx(0.03)
+    assert x_before < loc.pose[0] < x_before + 0.03
+    assert loc.cov[0, 0] < var_before
+    assert loc.health.accepted_payout == 1
+
+
+def test_snagged_cable_is_rejected_and_counted():
+    loc = Localizer(PROFILE, CAL, (0.0, 0.0))
+    _drive_out(loc, 4000)
+    pose, cov = loc.pose, loc.cov
+    # A snag on an unknown obstacle: payout 0.6 m longer than the straight cable (many sigmas).
+    res = loc.on_payout(pose[0] + 0.6, [(0.0, 0.0)], 1.0)
+    assert not res.accepted and res.reason == "gated"
+    assert res.nis > CAL.gate_sigmas**2
+    assert loc.pose == pose
+    np.testing.assert_array_equal(loc.cov, cov)
+    h = loc.health
+    assert (h.rejected_payout, h.accepted_payout, h.consecutive_rejected_payout) == (1, 0, 1)
+
+
+def test_bearing_residual_wrapped_before_gating():
+    # Heading near +π, measurement near -π: the raw difference is ~2π but the true residual is tiny.
+    loc = Localizer(PROFILE, CAL, (0.0, 0.0), theta0=math.pi - 0.01)
+    _drive_out(loc, -4000)  # reverse: ends at about (+1.78, 0) facing -x... heading stays near π
+    x, y, th = loc.pose
+    h, _ = bearing_model(np.array([x, y, th]), (0.0, 0.0))
+    z = om.wrap_angle(h + 0.02)
+    res = loc.on_bearing(z, (0.0, 0.0), 1.0)
+    assert res.accepted
+    assert res.innovation == pytest.approx(0.02, abs=1e-9)
+    assert -math.pi < loc.pose[2] <= math.pi
+
+
+def test_degenerate_and_disabled_updates_are_skipped_not_counted():
+    loc = Localizer(PROFILE, CAL, (0.0, 0.0), use_bearing=False)
+    assert loc.on_payout(0.0, [(0.0, 0.0)], 0.0).reason == "degenerate"
+    assert loc.on_bearing(0.0, (5.0, 0.0), 0.0).reason == "disabled"
+    h = loc.health
+    assert h.rejected_payout == h.accepted_payout == h.rejected_bearing == 0
+
+
+def test_consistent_on_random_runs():
+    """Seeded Monte Carlo of the filter's own model: average NEES ≈ 2 for xy."""
+    rng = np.random.default_rng(7)
+    cal = CAL
+    nees = []
+    for _ in range(40):
+        loc = Localizer(PROFILE, cal, (0.0, 0.0), sigma_xy0=1e-3, sigma_theta0=1e-3)
+        truth = (0.0, 0.0, 0.0)
+        params = loc.params
+        for k in range(300):
+            ds, dth = 0.01, 0.01 * math.sin(k / 30.0) + (0.05 if k % 100 > 80 else 0.0)
+            true_inc = om.Increment(ds, dth)
+            truth = om.arc_step(truth, true_inc)
+            vds, vdth = om.increment_noise(true_inc, params)
+            meas = om.Increment(ds + rng.normal(0, math.sqrt(vds)), dth + rng.normal(0, math.sqrt(vdth)))
+            loc.predict(meas)
+            if k % 5 == 4:
+                r = math.hypot(truth[0], truth[1])
+                loc.on_payout(r + rng.normal(0, cal.sigma_payout_m), [(0.0, 0.0)], k)
+        nees.append(loc.nees(truth))
+    assert 1.2 < float(np.mean(nees)) < 3.0
+
+
+def _golden_run() -> Localizer:
+    """Fixed inputs: encoder counts crossing the wrap, payouts and bearings from a truth path whose
+    right wheel is 1% long (so the filter has work to do), one snag."""
+    rng = np.random.default_rng(12345)
+    base = (0.5, -0.25)
+    loc = Localizer(PROFILE, CAL, base, theta0=0.3)
+    truth = (base[0], base[1], 0.3)
+    true_params = om.OdometryParams("encoders", MPC, 0.235, 0.235, scale_right=1.01)
+    left = right = 32700  # the run crosses the 16-bit wrap
+    loc.on_odometry(enc(left, right), 0.0)
+    for k in range(1, 400):
+        dl, dr = int(rng.integers(15, 40)), int(rng.integers(15, 40))
+        left, right = left + dl, right + dr
+        truth = om.arc_step(truth, om.increment_from_counts(dl, dr, true_params))
+        loc.on_odometry(enc(left, right), k * 0.015)
+        r = math.hypot(truth[0] - base[0], truth[1] - base[1])
+        if k % 7 == 0:
+            snag = 0.5 if k == 350 else 0.0
+            loc.on_payout(r + snag + rng.normal(0, 0.02), [base], k * 0.015)
+        if k % 11 == 0:
+            h = math.atan2(base[1] - truth[1], base[0] - truth[0]) - truth[2]
+            loc.on_bearing(om.wrap_angle(h + rng.normal(0, 0.05)), base, k * 0.015)
+    return loc
+
+
+# Pinned outputs of _golden_run (filterpy 2.0.0, numpy 2). A change here means the Kalman algebra
+# changed: find out why before re-pinning.
+GOLDEN_POSE = (5.196761034529432, 0.3485860596247744, 0.2500819509618696)
+GOLDEN_COV = [
+    [0.00040469049259605344, -0.0028362224945979574, -0.0006613263422929395],
+    [-0.0028362224945979574, 0.02306610113428318, 0.0052263054566212535],
+    [-0.0006613263422929395, 0.0052263054566212535, 0.0017355451383541385],
+]
+GOLDEN_COUNTS = (56, 1, 36, 0)
+
+
+def test_golden_numeric_run():
+    loc = _golden_run()
+    h = loc.health
+    assert (h.accepted_payout, h.rejected_payout, h.accepted_bearing, h.rejected_bearing) == GOLDEN_COUNTS
+    np.testing.assert_allclose(loc.pose, GOLDEN_POSE, rtol=0, atol=1e-10)
+    np.testing.assert_allclose(loc.cov, GOLDEN_COV, rtol=1e-8, atol=1e-14)

@@ -1,0 +1,122 @@
+"""Motion model: hand-computed lines and arcs, Jacobians against finite differences, noise growth."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from tc_robot.core import odometry_model as om
+
+MPC = math.pi * 0.072 / 508.8
+P2 = om.OdometryParams("encoders", MPC, 0.235, 0.235)
+
+
+def test_wrap_angle_range():
+    assert om.wrap_angle(math.pi) == math.pi
+    assert om.wrap_angle(-math.pi) == math.pi
+    assert om.wrap_angle(3 * math.pi / 2) == pytest.approx(-math.pi / 2)
+    assert om.wrap_angle(-7.0) == pytest.approx(-7.0 + 2 * math.pi)
+
+
+def test_straight_line_from_counts():
+    inc = om.increment_from_counts(1000, 1000, P2)
+    assert inc.ds == pytest.approx(1000 * MPC)
+    assert inc.dtheta == 0.0
+    x, y, th = om.arc_step((1.0, 2.0, math.pi / 2), inc)
+    assert (x, y, th) == pytest.approx((1.0, 2.0 + 1000 * MPC, math.pi / 2), abs=1e-12)
+
+
+def test_spin_in_place():
+    # Left back, right forward by the same amount: pure CCW rotation by 2 d / b.
+    inc = om.increment_from_counts(-200, 200, P2)
+    assert inc.ds == pytest.approx(0.0)
+    assert inc.dtheta == pytest.approx(2 * 200 * MPC / 0.235)
+    x, y, _ = om.arc_step((0.3, -0.4, 0.1), inc)
+    assert (x, y) == pytest.approx((0.3, -0.4), abs=1e-15)
+
+
+def test_quarter_circle_arc_hand_computed():
+    # Radius 1 m quarter circle CCW from the origin heading +x ends at (1, 1) heading +y.
+    inc = om.Increment(math.pi / 2, math.pi / 2)
+    assert om.arc_step((0.0, 0.0, 0.0), inc) == pytest.approx((1.0, 1.0, math.pi / 2), abs=1e-12)
+    # Wheel form: b = 0.235, R = 1 → dl = (R - b/2) θ, dr = (R + b/2) θ.
+    th = math.pi / 2
+    dl, dr = (1 - 0.1175) * th / MPC, (1 + 0.1175) * th / MPC
+    inc2 = om.increment_from_counts(dl, dr, P2)  # fractional counts are fine for the maths
+    assert om.arc_step((0.0, 0.0, 0.0), inc2) == pytest.approx((1.0, 1.0, th), abs=1e-12)
+
+
+def test_arc_matches_fine_euler_integration():
+    inc = om.Increment(0.8, -1.3)
+    pose = (0.2, 0.1, 2.9)
+    n = 20000
+    p = pose
+    for _ in range(n):
+        x, y, th = p
+        d = inc.ds / n
+        p = (
+            x + d * math.cos(th + inc.dtheta / n / 2),
+            y + d * math.sin(th + inc.dtheta / n / 2),
+            th + inc.dtheta / n,
+        )
+    exact = om.arc_step(pose, inc)
+    assert exact[:2] == pytest.approx(p[:2], abs=1e-9)
+    assert exact[2] == pytest.approx(om.wrap_angle(p[2]), abs=1e-9)
+
+
+def test_scales_and_wheel_base_enter_as_documented():
+    p = om.OdometryParams("encoders", MPC, 0.25, 0.235, scale_left=1.02, scale_right=0.98)
+    inc = om.increment_from_counts(100, 300, p)
+    dl, dr = 1.02 * 100 * MPC, 0.98 * 300 * MPC
+    assert inc.ds == pytest.approx((dl + dr) / 2)
+    assert inc.dtheta == pytest.approx((dr - dl) / 0.25)
+
+
+def test_distance_angle_increment_rescales_firmware_wheel_base():
+    p = om.OdometryParams("distance_angle", 0.0, 0.26, 0.258, scale_left=1.01, scale_right=1.03)
+    inc = om.increment_from_distance_angle(10.0, math.radians(2.0), p)
+    assert inc.ds == pytest.approx(1.02 * 0.010)
+    assert inc.dtheta == pytest.approx(1.02 * math.radians(2.0) * 0.258 / 0.26)
+
+
+def _fd_jacobian(fun, x0, eps=1e-7):
+    x0 = np.asarray(x0, dtype=float)
+    f0 = np.asarray(fun(x0))
+    J = np.zeros((len(f0), len(x0)))
+    for i in range(len(x0)):
+        dx = np.zeros_like(x0)
+        dx[i] = eps
+        d = (np.asarray(fun(x0 + dx)) - np.asarray(fun(x0 - dx))) / (2 * eps)
+        J[:, i] = d
+    return J
+
+
+@pytest.mark.parametrize("ds,dth", [(0.3, 0.7), (0.01, 1e-6), (0.0, 0.4), (-0.2, -2.5), (0.05, 0.0)])
+def test_jacobians_against_finite_differences(ds, dth):
+    pose = (0.4, -1.1, 3.0)
+    inc = om.Increment(ds, dth)
+
+    def f_state(v):
+        out = om.arc_step((v[0], v[1], v[2]), inc)
+        return [out[0], out[1], pose[2] + dth + (v[2] - pose[2])]  # unwrapped heading
+
+    def f_inc(v):
+        out = om.arc_step(pose, om.Increment(v[0], v[1]))
+        return [out[0], out[1], pose[2] + v[1]]
+
+    np.testing.assert_allclose(om.jacobian_state(pose, inc), _fd_jacobian(f_state, pose), atol=1e-7)
+    np.testing.assert_allclose(om.jacobian_increment(pose, inc), _fd_jacobian(f_inc, [ds, dth]), atol=1e-6)
+
+
+def test_noise_grows_with_motion_not_time():
+    assert not om.process_noise((0, 0, 0), om.Increment(0.0, 0.0), P2).any()
+    q1 = om.process_noise((0, 0, 0), om.Increment(0.1, 0.0), P2)
+    q2 = om.process_noise((0, 0, 0), om.Increment(0.2, 0.0), P2)
+    assert q2[0, 0] == pytest.approx(2 * q1[0, 0])
+    assert q1[2, 2] == pytest.approx(P2.k_slip * 0.1)
+    spin = om.process_noise((0, 0, 0), om.Increment(0.0, 1.0), P2)
+    assert spin[2, 2] == pytest.approx(P2.k_rot)
+    assert spin[0, 0] == pytest.approx(0.0)
+    assert np.allclose(q1, q1.T)
