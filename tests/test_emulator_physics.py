@@ -49,7 +49,8 @@ def encoders(sim, t):
 def drive_straight(sim, t, metres, speed=250):
     x0, y0, _ = sim.truth
     sim.receive_oi(C.drive_direct(speed, speed), t)
-    while math.dist(sim.truth[:2], (x0, y0)) < metres - 0.002 * speed / 100:
+    end = t + 3 * metres / (speed / 1000)
+    while math.dist(sim.truth[:2], (x0, y0)) < metres - 0.002 * speed / 100 and t < end:
         t += 0.005
         sim.advance(t)
     return stop(sim, t)
@@ -71,13 +72,13 @@ def test_drive_one_metre_reads_one_metre_without_noise(room, profile):
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_drive_one_metre_with_realistic_noise_is_within_its_bounds(room, profile, seed):
-    sim = Simulation(room, profile, seed=seed, noise="realistic")
+    sim = Simulation(room, profile, seed=seed, noise="realistic", start_pose=(1.0, 1.5, 0.0))
     sim.receive_oi(C.start() + C.safe(), 0.0)
     l0, r0 = encoders(sim, 0.01)
     t = drive_straight(sim, 0.1, 1.0)
     l1, r1 = encoders(sim, t)
     enc = (encoder_delta(l1, l0) + encoder_delta(r1, r0)) / 2 * profile.metres_per_count
-    true = math.dist(sim.truth[:2], room.base)
+    true = math.dist(sim.truth[:2], (1.0, 1.5))
     # The noise model: ~1% scale error, a 1 mm/sqrt(m) slip walk; 4 sigma is 4%.
     assert abs(enc - true) / true < 0.04
     assert abs(enc - true) > 1e-4  # the noise does act on the true motion

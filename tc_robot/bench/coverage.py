@@ -33,8 +33,11 @@ def run(args) -> int:
     from tc_robot.emulator.ideal import run_ideal
 
     rows = []
-    print(f"{'world':<22}{'n':>6}  " + "".join(f"{p + ' cov':>11}{'l/nD':>7}{'ms':>7}" for p in PLANNERS)
-          + f"{'tc/off':>8}{'tc/gr':>7}")
+    print(
+        f"{'world':<22}{'n':>6}  "
+        + "".join(f"{p + ' cov':>11}{'l/nD':>7}{'ms':>7}" for p in PLANNERS)
+        + f"{'tc/off':>8}{'tc/gr':>7}"
+    )
     for world in world_list(args):
         res = {}
         for name in PLANNERS:

@@ -159,8 +159,11 @@ def run_realtime(profile, seconds: float) -> dict:
 
     def reader() -> None:
         while not done.is_set():
-            got[0] += len(ser.read(4096))
-            got[1] += len(teth.read(4096))
+            try:
+                got[0] += len(ser.read(4096))
+                got[1] += len(teth.read(4096))
+            except serial.SerialException:  # the server closed the ports
+                return
 
     th = threading.Thread(target=reader, daemon=True)
     th.start()
@@ -173,9 +176,9 @@ def run_realtime(profile, seconds: float) -> dict:
     wall = time.monotonic() - wall0
     ser.write(C.drive_direct(0, 0) + C.stop())
     time.sleep(0.05)
-    report = server.stop()
     done.set()
     th.join(1.0)
+    report = server.stop()
     ser.close()
     teth.close()
     return {

@@ -89,9 +89,8 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(sig, lambda *_: server.request_stop())
     print(f"oi_pty={paths['oi']}")
     print(f"tether_pty={paths['tether']}")
-    if paths["oi"] != paths["oi_device"]:
-        print(f"oi_device={paths['oi_device']}")
-        print(f"tether_device={paths['tether_device']}")
+    print(f"oi_device={paths['oi_device']}")  # the device behind a link (same path without one)
+    print(f"tether_device={paths['tether_device']}")
     print(f"world={world.name} profile={profile.name} seed={args.seed} noise={args.noise}", flush=True)
     report = server.run()
     server.stop()

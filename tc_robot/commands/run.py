@@ -29,6 +29,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--planner", choices=("tc", "greedy"))
     p.add_argument("--cable-length", type=float, dest="cable_length_m", help="L in metres")
     p.add_argument("--cell-size", type=float, dest="cell_size_m", help="D in metres")
+    p.add_argument(
+        "--world",
+        help="take D, L and S from this world file or bundled world (for a room described as a world)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.add_argument(
         "--emulator",
@@ -68,6 +72,11 @@ def _run(args: argparse.Namespace) -> int:
         cable_length_m=args.cable_length_m,
         cell_size_m=args.cell_size_m,
     )
+    if args.world and args.emulator is None:
+        from tc_robot.shell.simloop import config_for_world
+        from tc_robot.world import load_world
+
+        cfg = config_for_world(load_world(args.world), cfg)
     profile = load_profile(cfg.profile)
     calibration = load_calibration(cfg.calibration, profile)
     server = None
@@ -77,7 +86,7 @@ def _run(args: argparse.Namespace) -> int:
         from tc_robot.shell.simloop import config_for_world
         from tc_robot.world import default_world_name, load_world
 
-        world = load_world(args.emulator or default_world_name())
+        world = load_world(args.emulator or args.world or default_world_name())
         tmp = Path(tempfile.mkdtemp(prefix="tc-robot-emu-"))
         server = EmulatorServer(
             world,
@@ -96,7 +105,7 @@ def _run(args: argparse.Namespace) -> int:
         from tc_robot.paths import default_log_dir
         from tc_robot.shell.recorder import FlightRecorder
 
-        recorder = FlightRecorder(Path(cfg.log_dir) if cfg.log_dir else default_log_dir())
+        recorder = FlightRecorder(Path(cfg.log_dir) if cfg.log_dir else default_log_dir(), recover_unfinished="background")
         from tc_robot.shell.metadata import write_run_metadata
 
         write_run_metadata(recorder, cfg, profile, calibration, world, seed=args.seed, noise=args.noise)

@@ -35,9 +35,12 @@ def run(args) -> int:
         kinds: dict[str, int] = {}
         for e in result.events:
             kinds[e.kind] = kinds.get(e.kind, 0) + 1
-        print(f"world {world.name}: planner {args.planner}, D = {world.cell_size} m, L = {world.cable_length} m")
         print(
-            f"coverage {rep['visited_cells']}/{rep['accessible_cells']} cells ({100 * rep['coverage']:.1f}%), "
+            f"world {world.name}: planner {args.planner}, D = {world.cell_size} m, L = {world.cable_length} m"
+        )
+        print(
+            f"coverage {rep['visited_cells']}/{rep['accessible_cells']} cells "
+            f"({100 * rep['coverage']:.1f}%), "
             f"path {rep['path_length_m']:.2f} m = {rep['ratio']:.3f} x nD"
         )
         print(

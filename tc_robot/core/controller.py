@@ -28,7 +28,7 @@ from tc_robot.core.oi import commands as cmd
 from tc_robot.core.oi.frames import SensorFrame
 from tc_robot.core.oi.stream import StreamParser
 from tc_robot.core.planner.base import Action, make_planner
-from tc_robot.core.profiles import Profile
+from tc_robot.core.profiles import Profile, body_diameter
 from tc_robot.core.sensing import SensorGeometry, classify_neighbour, create2_light_bumper, sensors_for
 from tc_robot.core.tether_proto import TetherParser, TetherReading
 
@@ -40,7 +40,8 @@ OI_MODES = ("off", "passive", "safe", "full")
 SETTLE_FRAMES = 3  # frames to wait after stopping before reading the light bumper
 READ_FRAMES = 3  # frames averaged per look
 BACKOFF_M = 0.04
-ARRIVAL_BUMP_M = 0.05  # a bump this close to the next cell's centre means we are in that cell
+ARRIVAL_BUMP_M = 0.05
+BACKOFF_TIMEOUT_S = 6.0  # a bump this close to the next cell's centre means we are in that cell
 STATUS_PERIOD_S = 1.0
 GRID_PERIOD_S = 1.0
 POSE_PERIOD_S = 0.1
@@ -102,7 +103,7 @@ class Controller:
             config=MotionConfig(cruise_mm_s=cfg.cruise_mm_s),
         )
         self.sensors: SensorGeometry | None = (
-            create2_light_bumper(min(p.robot_diameter_m, 0.96 * self.D) / 2) if p.has_light_bumper else None
+            create2_light_bumper(body_diameter(p, self.D) / 2) if p.has_light_bumper else None
         )
         self.cell: Cell = (0, 0)  # planner cells are relative to S
         self.action: Action | None = None
@@ -130,6 +131,7 @@ class Controller:
         self._held_phase = "sensing"
         self._bump_cell: Cell | None = None
         self._bumps_here = 0
+        self._backoff_since: float | None = None
         self._after_backoff = "next"  # after a back-off: "next" action, "return" to centre, "sense"
         self._frame_t: float | None = None
         self._fused_at: tuple[float, float, float, float] | None = None
@@ -468,7 +470,7 @@ class Controller:
         self._path_cells = list(act.path)
         self._emit(t, "/planner/event", {"kind": "action", **act.to_dict()})
         s.phase = "moving"
-        self.motion.follow([self._centre(c) for c in act.path])
+        self.motion.follow([self._centre(c) for c in act.path], start=self._centre(self.cell))
         return self._move_step(t)
 
     def _retreat_action(self) -> Action | None:
@@ -479,6 +481,23 @@ class Controller:
 
     def _move_step(self, t: float) -> list[bytes]:
         s = self.state
+        if s.phase == "backoff":
+            if self._backoff_since is None:
+                self._backoff_since = t
+            elif t - self._backoff_since > BACKOFF_TIMEOUT_S:
+                # Pinned against something (the body stalls in contact): stop trying to reach
+                # the exact point; carry on from here.
+                self._log(t, 3, f"back-off did not finish in {BACKOFF_TIMEOUT_S:.0f} s: carrying on from here")
+                self.motion.cancel()
+                self._backoff_since = None
+                after, self._after_backoff = self._after_backoff, "next"
+                if after == "sense":
+                    self._begin_sensing(t)
+                    return self._wheels(t, (0, 0), "back-off timeout")
+                s.phase = "moving"
+                return self._wheels(t, (0, 0), "back-off timeout") + self._next_action(t)
+        else:
+            self._backoff_since = None
         x, y, th = self.localizer.pose
         before = self.motion.passed
         wheels, arrived = self.motion.step(x, y, th)
@@ -566,7 +585,7 @@ class Controller:
             self._after_backoff = "sense"
             self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
             return out
-        if nxt is not None and nxt != self.cell and (hit == nxt or self._bumps_here >= 3):
+        if nxt is not None and nxt != self.cell and (hit == nxt or self._bumps_here >= 4):
             self._log(t, 3, f"bump moving from {self.cell} to {nxt}: marked blocked, backing off, replanning")
             self._emit_events(t, self.planner.on_blocked(self.cell, nxt))
         else:

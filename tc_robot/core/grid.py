@@ -82,6 +82,10 @@ class KnownGrid:
         idx = self._index(cell)
         return math.inf if idx is None else float(self._vbar[idx])
 
+    def set_vbar(self, cell: Cell, value: float) -> None:
+        self._grow(cell)
+        self._vbar[self._index(cell)] = value
+
     def saddle(self, cell: Cell) -> bool:
         idx = self._index(cell)
         return False if idx is None else bool(self._saddle[idx])

@@ -37,6 +37,7 @@ class MotionConfig:
     arrive_tol_m: float = 0.02  # the final way-point is reached within this
     heading_tol_rad: float = 0.04  # a pure turn ends within this
     slow_radius_m: float = 0.15  # start slowing this far from the final way-point
+    k_cross: float = 10.0  # rad of heading correction per metre of cross-track error (atan)
     reverse_max_m: float = 0.20  # a final way-point this close and behind is reached in reverse
     reverse_mm_s: float = 60.0
 
@@ -51,6 +52,7 @@ class MotionExecutor:
     _turning: bool = False
     _passed: int = 0
     _reverse_ok: bool = True
+    _leg_start: Point | None = None
 
     @property
     def idle(self) -> bool:
@@ -65,9 +67,16 @@ class MotionExecutor:
         """Way-points passed since the last follow() (the controller reports cells entered)."""
         return self._passed
 
-    def follow(self, points: list[Point], *, reverse_ok: bool = True) -> None:
-        """Drive through `points`; reverse_ok lets a short final leg behind the robot be backed."""
+    def follow(self, points: list[Point], *, start: Point | None = None, reverse_ok: bool = True) -> None:
+        """Drive through `points`, holding the straight legs start -> points[0] -> points[1] ...
+
+        `start` is where the first leg begins (the centre of the cell the robot is in): the robot
+        steers back onto the line between cell centres, which is where the planner checked the
+        cable and where the walls are furthest. reverse_ok lets a short final leg behind the
+        robot be backed.
+        """
         self._reverse_ok = reverse_ok
+        self._leg_start = start
         self._points = list(points)
         self._heading_goal = None
         self._turning = False
@@ -102,7 +111,7 @@ class MotionExecutor:
             sx, sy = nx - px, ny - py
             beyond = (x - px) * sx + (y - py) * sy > 0.0
             if d <= c.pass_tol_m or (beyond and d <= 0.5 * math.hypot(sx, sy)):
-                self._points.pop(0)
+                self._leg_start = self._points.pop(0)
                 self._passed += 1
             else:
                 break
@@ -150,6 +159,14 @@ class MotionExecutor:
         if last:
             v = max(c.approach_mm_s, min(v, c.cruise_mm_s * dist / c.slow_radius_m))
         v *= max(0.2, math.cos(err))
+        if self._leg_start is not None and dist > c.slow_radius_m / 3:
+            # Cross-track control: aim back onto the leg's line, not straight at its end point.
+            sx, sy = self._leg_start
+            lx, ly = tx - sx, ty - sy
+            n = math.hypot(lx, ly)
+            if n > 1e-6:
+                e = (lx * (y - sy) - ly * (x - sx)) / n  # > 0: left of the line
+                err = wrap_angle(math.atan2(ly, lx) - math.atan(c.k_cross * e) - theta)
         w = c.k_heading * err  # rad/s
         return self._wheels(v, w), False
 

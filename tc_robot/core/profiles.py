@@ -308,3 +308,14 @@ def profile_from_dict(raw: dict[str, Any], source: str = "<profile>") -> Profile
             f"{profile.stream_budget_bytes} bytes at {profile.baud} baud",
         )
     return profile
+
+
+# A cell of side D must hold the robot with room for localization and tracking error: the bundled
+# worlds use the paper's D = 0.34 m, so the emulated body is 0.85 D (2.5 cm clear on each side of
+# a D-wide corridor). A real Create 2 (0.3485 m) wants D >= 0.41 m for the same margin.
+BODY_FRACTION = 0.85
+
+
+def body_diameter(profile: Profile, cell_size: float) -> float:
+    """The robot's round body as the emulator collides it and the sensing geometry assumes it."""
+    return min(profile.robot_diameter_m, BODY_FRACTION * cell_size)

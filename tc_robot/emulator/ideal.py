@@ -49,7 +49,10 @@ def run_ideal(world, planner: str = "tc", *, margin: float = 0.0, max_steps: int
         return world.in_grid(w) and bool(free[w])
 
     def sense(c) -> dict:
-        return {(c[0] + dc, c[1] + dr): FREE if is_free((c[0] + dc, c[1] + dr)) else OBSTACLE for dc, dr in NEIGHBOURS}
+        return {
+            (c[0] + dc, c[1] + dr): FREE if is_free((c[0] + dc, c[1] + dr)) else OBSTACLE
+            for dc, dr in NEIGHBOURS
+        }
 
     run = IdealRun({}, plan, plan.events)
     limit = max_steps if max_steps is not None else 50 * int(free.sum()) + 1000

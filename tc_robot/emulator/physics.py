@@ -8,7 +8,7 @@ Choices (the spec gives no numbers for these):
 - Acceleration 1.0 m/s^2, applied to both wheels with one scale factor so an arc keeps its shape
   while ramping; 500 mm/s is reached in 0.5 s, roughly what a loaded Create 2 does on a hard floor.
 - The ~28.5 mm/s speed-controller resolution is not modelled (commanded speeds are reached exactly).
-- The robot is a disc of diameter min(profile.robot_diameter_m, 0.96 D) so it fits a free cell.
+- The robot is a disc of diameter profiles.body_diameter(profile, D) (0.85 D at most) so it fits a free cell.
 - Contact: a step that would bring the disc into a wall is cut at the contact point and the wheels
   stall (encoders stop); moves that do not reduce the clearance (sliding, backing off, spinning)
   are always allowed.
@@ -27,6 +27,7 @@ import math
 from dataclasses import dataclass
 
 from tc_robot.core.oi import packets as P
+from tc_robot.core.profiles import body_diameter
 from tc_robot.emulator.noise import NoiseModel
 
 ACCEL_MM_S2 = 1000.0
@@ -138,7 +139,7 @@ class Physics:
         self.profile = profile
         self.noise = noise
         self.x, self.y, self.theta = (float(v) for v in pose)
-        self.radius = min(profile.robot_diameter_m, 0.96 * world.cell_size) / 2.0
+        self.radius = body_diameter(profile, world.cell_size) / 2.0
         self.base_m = profile.wheel_base_m
         self.true_base_m = profile.wheel_base_m * noise.base_scale
         self.vr = 0.0  # actual wheel surface speeds, mm/s

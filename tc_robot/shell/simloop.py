@@ -132,6 +132,6 @@ def _emulator_facts(sim: Simulation) -> dict[str, Any]:
     st = sim.stats()
     return {
         "wheels_stopped": bool(sim.stopped_wheels),
-        "oi_mode": st.get("mode"),
+        "oi_mode": sim.oi.mode.name.lower(),
         "frames_sent": st.get("frames_sent"),
     }

@@ -60,7 +60,7 @@ def make_planner(
     margin: float = 0.0,
     world=None,
 ) -> Planner:
-    """"tc" | "offline" (needs `world`: the full map) | "greedy"."""
+    """ "tc" | "offline" (needs `world`: the full map) | "greedy"."""
     if name == "tc":
         from tc_robot.core.planner.tc import TCPlanner
 

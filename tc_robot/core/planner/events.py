@@ -138,6 +138,15 @@ class Done(_EventBase):
 Event = _EventBase
 
 EVENT_KINDS = (
-    "extract", "travel", "sense", "split_cell", "internal_obstacle", "saddle_line", "retreat",
-    "unreachable", "reachable_again", "blocked", "done",
+    "extract",
+    "travel",
+    "sense",
+    "split_cell",
+    "internal_obstacle",
+    "saddle_line",
+    "retreat",
+    "unreachable",
+    "reachable_again",
+    "blocked",
+    "done",
 )

@@ -43,9 +43,15 @@ def _add(c: Cell, d: Cell) -> Cell:
 class TCPlanner:
     name = "tc"
     use_corridors = True  # split cells / sub-lists (greedy turns this off)
+    # Known windows up to this many cells get the exact V̄ after every arrival that reveals cells;
+    # larger ones every `exact_every` arrivals, on every loop closure and before O is found empty.
+    exact_window_cells = 6400
+    exact_every = 16
     degree_rule = "window"
     slack_share = 0.0
     stepping_stones = True
+    min_corridor_cells = 1
+    soft_band = 0.0
     window_cells = 1.0  # candidates: V̄ within this many D of the lowest open V̄ in the corridor
 
     def __init__(self, base: Point, cell_size: float, cable_length: float, *, margin: float = 0.0):
@@ -78,6 +84,8 @@ class TCPlanner:
         self.holes: list[tuple[Cell, ...]] = []
         self._hole_count = 0
         self._saddle_pending = False
+        self._arrivals = 0
+        self._stale = False
         self._saddle_edges: dict[tuple[Cell, Cell], None] = {}
         self._virtual = True  # whether paths respect saddle lines (off for a fallback search)
         self._started = False
@@ -151,6 +159,10 @@ class TCPlanner:
                     return act
             self.commit = None
             cid = self._current_corridor()
+            if cid is None and self._stale:
+                self._recompute_vbar()  # never conclude from a provisional V̄
+                self._refresh_open()
+                continue
             if cid is None:
                 act = self._final_phase()
                 if act is not None or self._done:
@@ -224,7 +236,29 @@ class TCPlanner:
     # ------------------------------------------------------------------ V̄, O, U, corridors
     def _update(self, cell: Cell, new_free: list[Cell], newly: bool) -> None:
         old_field = self._field
-        self._recompute_vbar()
+        self._arrivals += 1
+        lo, cols, rows = self.grid.window(pad=1)
+        exact = (
+            self._field is None
+            or cols * rows <= self.exact_window_cells
+            or self._arrivals % self.exact_every == 0
+        )
+        if not exact:
+            st = self.grid.states_in(lo, cols, rows)
+            exact = _holes_count((st == FREE) | (st == COVERED)) != self._hole_count
+        if exact:
+            self._recompute_vbar()
+        else:
+            # Large map, no loop closed: V̄ of the new cells by one grid step from their known
+            # neighbours (an upper bound: never promises more reach than there is). The exact
+            # field follows every few arrivals and always before O is declared empty.
+            for q in new_free:
+                best = min(
+                    (self.grid.vbar(_add(q, d)) for d in NEIGHBOURS if self.grid.is_passable(_add(q, d))),
+                    default=math.inf,
+                )
+                self.grid.set_vbar(q, best + self.D)
+            self._stale = True
         cur = self.stack[-1] if self.stack else None
         for q in new_free:
             if self._across_saddle(cell, q):
@@ -278,6 +312,7 @@ class TCPlanner:
         passable = (st == FREE) | (st == COVERED)
         f = geodesic_field(passable, (-lo[0], -lo[1]), self.D, self.grid.window_origin(lo))
         self._field = (lo, f)
+        self._stale = False
         self.grid.set_vbar_window(lo, np.asarray(f.dist, dtype=float))
 
     def _rebuild_cable(self) -> None:
@@ -346,6 +381,13 @@ class TCPlanner:
         self._ncomp[cur] = len(comps)
         if len(comps) <= before:
             return
+        # A remnant of one or two cells left by a wall is not a corridor: it stays in this
+        # sub-list (the nearest-first choice picks it up) instead of becoming a split.
+        big = [c for c in comps if len(c) >= self.min_corridor_cells]
+        if len(big) < 2:
+            return
+        small = [x for c in comps if len(c) < self.min_corridor_cells for x in c]
+        comps = big
         # The corridor whose entry is nearest is continued: entering it costs the least, and the
         # others are covered later from the split cell (LIFO: the nearest alternate first).
         dist = bfs(self.cell, self._covered)
@@ -356,6 +398,7 @@ class TCPlanner:
             return (best, vmin, comp[0])
 
         ranked = sorted(comps, key=entry)
+        ranked[0] = sorted(ranked[0] + small)
         stacked: list[int] = []
         self.stack.pop()
         for comp in reversed(ranked[1:]):
@@ -404,7 +447,11 @@ class TCPlanner:
             best = None
             for pos, cid in enumerate(self.stack):
                 steps = min(
-                    (self._steps_to(c, dist) for c in self.open if self.label.get(c) == cid and c not in self.deferred),
+                    (
+                        self._steps_to(c, dist)
+                        for c in self.open
+                        if self.label.get(c) == cid and c not in self.deferred
+                    ),
                     default=math.inf,
                 )
                 key = (steps, -pos)
@@ -436,9 +483,19 @@ class TCPlanner:
                 deg = sum(1 for d in NEIGHBOURS if _add(c, d) in window)
             elif self.degree_rule == "all":
                 deg = sum(1 for d in NEIGHBOURS if self.grid.state(_add(c, d)) in (FREE, UNKNOWN))
+            elif self.degree_rule == "mixed":
+                deg = sum(
+                    1 for d in NEIGHBOURS if _add(c, d) in window or self.grid.state(_add(c, d)) == UNKNOWN
+                )
             else:
                 deg = 0
-            return (self._steps_to(c, dist), deg, round(self.grid.vbar(c), 9), c)
+            steps = self._steps_to(c, dist)
+            if self.soft_band:
+                # Cells above the band cost extra in proportion: a next-door cell a little higher
+                # beats a detour to the band, a far-up one does not.
+                over = max(0.0, self.grid.vbar(c) - (vmin + self.D)) / self.D
+                return (steps + self.soft_band * over, deg, round(self.grid.vbar(c), 9), c)
+            return (steps, deg, round(self.grid.vbar(c), 9), c)
 
         ranked = sorted(window, key=key)
         if self.stepping_stones and ranked and self._steps_to(ranked[0], dist) == 2:
@@ -448,7 +505,9 @@ class TCPlanner:
             stones = sorted(
                 (key(q), q)
                 for q in (_add(goal, d) for d in NEIGHBOURS)
-                if q in self.open and self.label.get(q) == cid and q not in self.deferred
+                if q in self.open
+                and self.label.get(q) == cid
+                and q not in self.deferred
                 and self._steps_to(q, dist) == 1
             )
             if stones:
@@ -540,7 +599,6 @@ class TCPlanner:
     def _plan_to(self, fixed: Cell | None, cands: list[Cell]) -> Action | None:
         """An action towards the first candidate with a good direct path, else the best candidate
         by any route (retreating along the cable first if needed); defers candidates with none."""
-        dist = None
         for c in cands[:DIRECT_TRIES]:
             path = self._direct_path(c)
             if path is None:
@@ -564,7 +622,6 @@ class TCPlanner:
                 self.commit = c
                 return self._retreat(retreat, "saddle_line" if self._saddle_pending else "cable")
             return self._travel(c, travel, chk)
-        del dist
         return None
 
     def _direct_path(self, c: Cell, start: Cell | None = None) -> tuple[Cell, ...] | None:
@@ -697,8 +754,6 @@ class TCPlanner:
         blocked = [q for q in around if not self.grid.is_passable(q)]
         if len(blocked) == 1:
             q = blocked[0]
-            diag = (2 * self.grid.cell_of(bx, by)[0] - q[0], 0)  # placeholder, replaced below
-            del diag
             cx, cy = self.grid.cell_center(q)
             opp = self.grid.cell_of(2 * bx - cx, 2 * by - cy)
             if self._covered(opp):
@@ -808,9 +863,14 @@ class TCPlanner:
         """O has no cell left to try: pick up stragglers, retry deferred cells from S, go home."""
         # Safety net: a known free cell next to a covered one that is in neither list (held back by
         # a virtual boundary, or dropped from a sub-list) is opened now rather than lost.
-        strays = [c for c in self.grid.cells_with(FREE)
-                  if c not in self.open and c not in self.unreach and c not in self.dropped
-                  and any(self._covered(_add(c, d)) for d in NEIGHBOURS)]
+        strays = [
+            c
+            for c in self.grid.cells_with(FREE)
+            if c not in self.open
+            and c not in self.unreach
+            and c not in self.dropped
+            and any(self._covered(_add(c, d)) for d in NEIGHBOURS)
+        ]
         if strays:
             cid = self._new_corridor()
             self.stack.append(cid)
@@ -904,8 +964,9 @@ def _count_decreased(old_field, new_field, eps: float) -> int:
 def _winding(field, origin: Point, d: float, h: Point, source: Point) -> np.ndarray:
     """Angle swept around point h by the shortest path from S to each cell centre (inf where
     unreachable): the sum of the signed angles of its straight pieces, each under pi."""
-    nodes = np.vstack([np.asarray(source, dtype=float).reshape(1, 2),
-                       np.asarray(field.nodes, dtype=float).reshape(-1, 2)])
+    nodes = np.vstack(
+        [np.asarray(source, dtype=float).reshape(1, 2), np.asarray(field.nodes, dtype=float).reshape(-1, 2)]
+    )
     nd = np.concatenate([[0.0], np.asarray(field.node_dist, dtype=float)])
     npar = _node_parents(nodes, nd)
     ang = np.full(len(nodes), np.inf)

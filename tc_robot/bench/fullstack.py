@@ -1,0 +1,71 @@
+"""`tc-robot bench fullstack`: the whole daemon on the in-memory emulator, over worlds and seeds.
+
+Each run is the real core (codec, EKF, tracker, planner, motion, safety) fed through the in-memory
+transport on a virtual clock, with the emulator's realistic noise, and the flight recorder
+writing a real MCAP file; the referee judges it. Prints a table and, last, one JSON object.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+DEFAULT_WORLDS = "small-room,paper-experiment,empty-room,cluttered"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--worlds", default=DEFAULT_WORLDS, help=f"comma-separated (default {DEFAULT_WORLDS})")
+    p.add_argument("--seeds", type=int, default=3, help="seeds per world (default 3)")
+    p.add_argument("--profile", default="create2")
+    p.add_argument("--noise", choices=("none", "realistic"), default="realistic")
+    p.add_argument("--no-log", action="store_true", help="do not record MCAP (measures the core alone)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from tc_robot.shell.recorder import FlightRecorder
+    from tc_robot.shell.simloop import run_fullstack
+    from tc_robot.world import load_world
+
+    names = [w.strip() for w in args.worlds.split(",") if w.strip()]
+    rows = []
+    costs: list[float] = []
+    sim_total = wall_total = 0.0
+    tmp = Path(tempfile.mkdtemp(prefix="tc-robot-bench-"))
+    print(f"{'world':<18}{'seed':>5}{'n':>6}{'coverage':>10}{'l/(nD)':>8}{'cross':>7}{'over':>6}"
+          f"{'home':>6}{'sim s':>8}{'wall s':>8}{'x rt':>7}")
+    for name in names:
+        world = load_world(name)
+        for seed in range(args.seeds):
+            rec = None if args.no_log else FlightRecorder(tmp, prefix=f"{name}-{seed}", recover_unfinished=False)
+            t0 = time.perf_counter()
+            res = run_fullstack(world, profile=args.profile, seed=seed, noise=args.noise, recorder=rec,
+                                measure_frames=True)
+            if rec is not None:
+                rec.close()
+            wall = time.perf_counter() - t0
+            r = res.report
+            rows.append(r)
+            costs += res.frame_cost_ms
+            sim_total += res.sim_time_s
+            wall_total += wall
+            print(f"{name:<18}{seed:>5}{r['accessible_cells']:>6}{r['coverage']:>10.4f}{r['ratio']:>8.3f}"
+                  f"{r['cable_crossings']:>7}{r['over_tension_events']:>6}{str(r['returned_to_base']):>6}"
+                  f"{res.sim_time_s:>8.1f}{wall:>8.1f}{res.sim_time_s / wall:>7.1f}")
+    summary = {
+        "runs": len(rows),
+        "min_coverage": round(min(r["coverage"] for r in rows), 4),
+        "cable_crossings": sum(r["cable_crossings"] for r in rows),
+        "over_tension_events": sum(r["over_tension_events"] for r in rows),
+        "all_returned": all(r["returned_to_base"] for r in rows),
+        "mean_ratio": round(statistics.fmean(r["ratio"] for r in rows), 3),
+        "x_realtime": round(sim_total / wall_total, 1),
+        "frame_cost_ms": round(statistics.median(costs), 4) if costs else None,
+    }
+    print(f"frame cost (parse + EKF + tracker + planner + recorder), median {summary['frame_cost_ms']} ms, "
+          f"p99 {sorted(costs)[int(0.99 * (len(costs) - 1))]:.3f} ms over {len(costs)} chunks" if costs else "")
+    print(json.dumps(summary))
+    return 0

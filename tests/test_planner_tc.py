@@ -1,0 +1,198 @@
+import json
+import warnings
+
+import numpy as np
+import pytest
+
+from tc_robot.core.grid import COVERED, FREE, NEIGHBOURS, OBSTACLE
+from tc_robot.core.planner import Action, make_planner
+from tc_robot.core.planner.events import EVENT_KINDS
+from tc_robot.emulator.ideal import run_ideal
+from tc_robot.world import load_world
+
+warnings.filterwarnings("ignore", category=RuntimeWarning)
+
+
+@pytest.fixture(scope="module")
+def fig6():
+    world = load_world("paper-fig6")
+    return world, run_ideal(world, "tc")
+
+
+def obstacle_blocks(world):
+    """Internal obstacles as sets of planner cells (relative to S), bottom first."""
+    free = world.free_cells()
+    bc = world.base_cell
+    seen = set()
+    blocks = []
+    for i in range(world.cols):
+        for j in range(world.rows):
+            if free[i, j] or (i, j) in seen:
+                continue
+            comp, stack = set(), [(i, j)]
+            seen.add((i, j))
+            while stack:
+                c = stack.pop()
+                comp.add((c[0] - bc[0], c[1] - bc[1]))
+                for d in NEIGHBOURS:
+                    q = (c[0] + d[0], c[1] + d[1])
+                    if world.in_grid(q) and not free[q] and q not in seen:
+                        seen.add(q)
+                        stack.append(q)
+            blocks.append(comp)
+    return sorted(blocks, key=lambda b: min(c[1] for c in b))
+
+
+def test_fig6_full_coverage_no_crossing_home(fig6):
+    world, run = fig6
+    rep = run.report
+    assert rep["coverage"] == 1.0
+    assert rep["cable_crossings"] == 0 and rep["over_tension_events"] == 0
+    assert rep["returned_to_base"]
+    assert rep["max_payout_m"] <= world.cable_length + 1e-9
+    assert run.bad_moves == 0
+    assert run.model_shorter_m <= 1e-9  # the true cable is never longer than the planner's model
+
+
+def test_fig6_event_sequence_follows_the_paper(fig6):
+    world, run = fig6
+    b1, b2 = obstacle_blocks(world)
+    ev = [e.to_dict() for e in run.events]
+    kinds = [e["kind"] for e in ev]
+    first_io = kinds.index("internal_obstacle")
+    splits_before = [e["cell"] for e in ev[:first_io] if e["kind"] == "split_cell"]
+
+    def touches(cell, block):
+        return any((cell[0] + dc, cell[1] + dr) in block for dc, dr in NEIGHBOURS)
+
+    # (a)-(c): contact with B1 is a split cell, then contact with B2 another one.
+    assert len(splits_before) >= 2
+    assert touches(splits_before[0], b1)
+    assert any(touches(c, b2) for c in splits_before[1:])
+    # (d): the loop round B1 closes, its saddle line is defined, the robot retreats across it.
+    io1 = ev[first_io]
+    assert {tuple(c) for c in io1["cells"]} == b1
+    assert io1["vbar_decreased"] > 0
+    assert kinds[first_io + 1] == "saddle_line" and ev[first_io + 1]["cells"]
+    after = ev[first_io + 2 :]
+    first_move = next(e for e in after if e["kind"] in ("travel", "retreat"))
+    assert first_move["kind"] == "retreat" and first_move["reason"] == "saddle_line"
+    # (e)-(h): another split cell, the cable limit, then the loop round B2 and its saddle line.
+    second_io = first_io + 2 + [e["kind"] for e in after].index("internal_obstacle")
+    middle = kinds[first_io + 2 : second_io]
+    assert "split_cell" in middle
+    assert any(e["kind"] == "unreachable" and e["reason"] == "cable_length" for e in ev[:second_io])
+    assert {tuple(c) for c in ev[second_io]["cells"]} == b2
+    assert kinds[second_io + 1] == "saddle_line"
+    # (i): home along the cable, done.
+    assert ev[-2]["kind"] == "retreat" and ev[-2]["reason"] == "home" and ev[-2]["target"] == [0, 0]
+    assert ev[-1]["kind"] == "done" and ev[-1]["covered"] == run.report["accessible_cells"]
+
+
+def test_events_are_json_and_known_kinds(fig6):
+    _, run = fig6
+    for e in run.events:
+        d = e.to_dict()
+        assert d["kind"] in EVENT_KINDS
+        json.dumps(d, allow_nan=False)
+
+
+def test_unreachable_cells_come_back_when_a_shorter_way_is_found(fig6):
+    _, run = fig6
+    again = [e for e in run.events if e.kind == "reachable_again"]
+    assert again
+    g = run.planner.grid
+    assert all(g.state(e.cell) == COVERED for e in again)
+
+
+def test_same_inputs_same_decisions():
+    world = load_world("small-room")
+    a = [e.to_dict() for e in run_ideal(world, "tc").events]
+    b = [e.to_dict() for e in run_ideal(world, "tc").events]
+    assert a == b
+
+
+def test_margin_keeps_the_cable_short():
+    world = load_world("small-room")
+    run = run_ideal(world, "tc", margin=0.5)
+    assert run.report["max_payout_m"] <= world.cable_length - 0.5 + 1e-9
+    assert run.report["cable_crossings"] == 0 and run.report["returned_to_base"]
+
+
+def test_actions_are_4_adjacent_paths_ending_at_target():
+    world = load_world("paper-experiment")
+    free = world.free_cells()
+    bc = world.base_cell
+    p = make_planner("tc", world.base, world.cell_size, world.cable_length)
+    p.start()
+
+    def sense(c):
+        out = {}
+        for dc, dr in NEIGHBOURS:
+            q = (c[0] + dc, c[1] + dr)
+            w = (bc[0] + q[0], bc[1] + q[1])
+            out[q] = FREE if world.in_grid(w) and free[w] else OBSTACLE
+        return out
+
+    p.on_arrival((0, 0), sense((0, 0)))
+    here = (0, 0)
+    for _ in range(2000):
+        act = p.next_action()
+        if act is None:
+            break
+        assert isinstance(act, Action) and act.kind in ("travel", "retreat")
+        assert act.path and act.path[-1] == act.target
+        for c in act.path[:-1]:
+            assert abs(c[0] - here[0]) + abs(c[1] - here[1]) == 1
+            here = c
+            p.on_arrival(c, {})  # intermediate cells: no sensing
+        assert abs(act.target[0] - here[0]) + abs(act.target[1] - here[1]) == 1
+        here = act.target
+        p.on_arrival(here, sense(here))
+    assert here == (0, 0) and p.cable_length() < 1e-9
+    assert p.events[-1].kind == "done"
+    assert p.next_action() is None
+
+
+def test_bump_marks_the_cell_and_replans():
+    world = load_world("small-room")
+    free = world.free_cells()
+    bc = world.base_cell
+    p = make_planner("tc", world.base, world.cell_size, world.cable_length)
+    ghost = (2, 1)  # sensed free (a sensor miss), but the move into it bumps
+
+    def sense(c):
+        out = {}
+        for dc, dr in NEIGHBOURS:
+            q = (c[0] + dc, c[1] + dr)
+            w = (bc[0] + q[0], bc[1] + q[1])
+            out[q] = FREE if world.in_grid(w) and free[w] else OBSTACLE
+        return out
+
+    p.start()
+    p.on_arrival((0, 0), sense((0, 0)))
+    here, bumps = (0, 0), 0
+    for _ in range(3000):
+        act = p.next_action()
+        if act is None:
+            break
+        for c in act.path:
+            if c == ghost:
+                bumps += 1
+                p.on_blocked(here, c)
+                break
+            here = c
+            p.on_arrival(c, sense(c))
+    assert bumps == 1
+    assert p.grid.state(ghost) == OBSTACLE
+    assert any(e.kind == "blocked" and e.blocked == ghost for e in p.events)
+    assert here == (0, 0) and p.events[-1].kind == "done"
+    covered = {c for c in p.grid.cells_with(COVERED)}
+    assert len(covered) >= int(np.sum(free)) * 0.9
+
+
+def test_make_planner_errors():
+    with pytest.raises(ValueError):
+        make_planner("nope", (0, 0), 0.34, 3.0)
+    with pytest.raises(ValueError):
+        make_planner("offline", (0, 0), 0.34, 3.0)

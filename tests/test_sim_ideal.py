@@ -1,0 +1,64 @@
+import json
+import warnings
+
+from tc_robot.cli import main
+
+warnings.filterwarnings("ignore", category=RuntimeWarning)
+
+KEYS = {
+    "accessible_cells",
+    "visited_cells",
+    "coverage",
+    "area_coverage",
+    "path_length_m",
+    "lower_bound_m",
+    "ratio",
+    "cable_crossings",
+    "max_payout_m",
+    "cable_length_m",
+    "over_tension_events",
+    "collisions",
+    "returned_to_base",
+    "sim_time_s",
+}
+
+
+def test_sim_ideal_prints_summary_then_referee_json(capsys):
+    assert main(["sim", "small-room", "--ideal"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[0].startswith("world small-room: planner tc")
+    rep = json.loads(lines[-1])
+    assert KEYS <= rep.keys()
+    assert rep["coverage"] == 1.0 and rep["cable_crossings"] == 0 and rep["returned_to_base"]
+
+
+def test_sim_ideal_json_only_and_other_planners(capsys):
+    for planner in ("greedy", "offline"):
+        assert main(["sim", "small-room", "--ideal", "--planner", planner, "--json"]) == 0
+        lines = capsys.readouterr().out.strip().splitlines()
+        assert len(lines) == 1
+        assert json.loads(lines[0])["visited_cells"] == json.loads(lines[0])["accessible_cells"]
+
+
+def test_sim_events_are_json_lines(capsys):
+    assert main(["sim", "paper-experiment", "--ideal", "--json", "--events"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    events = [json.loads(x) for x in lines[:-1]]
+    assert events[-1]["kind"] == "done"
+    assert {"extract", "travel", "sense"} <= {e["kind"] for e in events}
+
+
+def test_sim_without_ideal_is_refused(capsys):
+    assert main(["sim", "small-room"]) == 2
+
+
+def test_bench_coverage_on_a_directory(tmp_path, capsys):
+    (tmp_path / "tiny.toml").write_text(
+        'name = "tiny"\ncell_size = 0.34\ncable_length = 2.04\ngrid = """\n......\n..#...\n.S....\n"""\n'
+    )
+    assert main(["bench", "coverage", "--worlds", str(tmp_path), "--only-dir"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert any(line.startswith("tiny") for line in lines)
+    summary = json.loads(lines[-1])
+    assert summary["worlds"] == 1 and summary["tc_min_coverage"] == 1.0
+    assert {"tc_mean_ratio", "tc_max_ratio", "offline_mean_ratio", "greedy_mean_ratio"} <= summary.keys()
