@@ -40,7 +40,7 @@ class RunConfig:
     heading_rad: float = 0.0  # the robot's heading at S
     cable_margin_m: float = 0.05  # the planner keeps the cable this far under L
     cruise_mm_s: float = 250.0
-    max_sigma_m: float = 0.06  # pose uncertainty above which cells are not marked
+    max_sigma_m: float = 0.30  # 1-sigma above which cells are not marked (the EKF covariance is wide)
     use_bearing: bool = True
     max_run_s: float = 3600.0  # give up (retreat) after this long
     safety: SafetyConfig = field(default_factory=SafetyConfig)

@@ -16,7 +16,7 @@ import numpy as np
 
 def add_arguments(parser) -> None:
     parser.add_argument("--world", default="office", help="world for the coverage run (default office)")
-    parser.add_argument("--repeat", type=int, default=3, help="V̄ timings: best of this many")
+    parser.add_argument("--repeat", type=int, default=3, help="V̄ 100x100 timing: best of this many")
 
 
 def potential_ms(size: int, repeat: int, seed: int = 0) -> float:
@@ -49,7 +49,7 @@ def run(args) -> int:
         "decision_median_ms": statistics.median(ms),
         "decision_max_ms": max(ms),
         "potential_100_ms": potential_ms(100, args.repeat),
-        "potential_300_ms": potential_ms(300, args.repeat),
+        "potential_300_ms": potential_ms(300, 1),
     }
     print(f"world {world.name}: {len(ms)} decisions, coverage {100 * r.report['coverage']:.1f}%")
     print(f"decision median {out['decision_median_ms']:.2f} ms, worst {out['decision_max_ms']:.2f} ms")

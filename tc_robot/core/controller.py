@@ -31,6 +31,7 @@ from tc_robot.core.planner.base import Action, make_planner
 from tc_robot.core.profiles import Profile, body_diameter
 from tc_robot.core.sensing import SensorGeometry, classify_neighbour, create2_light_bumper, sensors_for
 from tc_robot.core.tether_proto import TetherParser, TetherReading
+from tc_robot.core.tracker import CellTracker
 
 Cell = tuple[int, int]
 Point = tuple[float, float]
@@ -41,10 +42,12 @@ SETTLE_FRAMES = 3  # frames to wait after stopping before reading the light bump
 READ_FRAMES = 3  # frames averaged per look
 BACKOFF_M = 0.04
 ARRIVAL_BUMP_M = 0.05
+UNCERTAIN_WAIT_S = 3.0  # standing still this long for the estimate to place the robot in a cell
 BACKOFF_TIMEOUT_S = 6.0  # a bump this close to the next cell's centre means we are in that cell
 STATUS_PERIOD_S = 1.0
 GRID_PERIOD_S = 1.0
 POSE_PERIOD_S = 0.1
+CORNER_SIGMA_M = 0.05  # how far a wrap corner may be from the obstacle cell's corner
 FUSE_MOVE_M = 0.01  # fuse a reel reading after this much motion ...
 FUSE_TURN_RAD = 0.03  # ... or this much turning ...
 FUSE_IDLE_S = 1.0  # ... or this long standing still  # /ekf/state and /odom at 10 Hz; /ekf/pose every frame
@@ -97,6 +100,8 @@ class Controller:
         )
         self.planner = make_planner(cfg.planner, self.base, self.D, self.L, margin=cfg.cable_margin_m)
         self.cable = EstimatedCable(self.planner.grid)
+        self.tracker = CellTracker(self.base, self.D, max_sigma=cfg.max_sigma_m, k_sigma=1.0)
+        self._uncertain_since: float | None = None
         self.motion = MotionExecutor(
             wheel_base_m=p.wheel_base_m,
             max_wheel_mm_s=min(p.max_wheel_speed_mm_s, 500),
@@ -254,6 +259,9 @@ class Controller:
             dt = t - self._frame_t
             self._vel = ((dr1[0] - dr0[0]) / dt, (dr1[1] - dr0[1]) / dt, wrap_angle(dr1[2] - dr0[2]) / dt)
         self._frame_t = t
+        x, y, th = self.localizer.pose
+        for fact in self.tracker.on_pose(x, y, th, self.localizer.cov):
+            self._emit(t, "/tracker/fact", fact.to_dict())
         self._emit_pose(t)
         if s.phase in ("done", "stopped"):
             return out
@@ -450,6 +458,21 @@ class Controller:
         return out
 
     def _finish_sensing(self, t: float) -> list[bytes]:
+        x, y, _ = self.localizer.pose
+        cell = self.tracker.certain_cell(x, y, self.localizer.cov)
+        if cell != self.cell:
+            # The estimate cannot say we are in this cell: what was sensed might belong to
+            # another one. Stand still and let the reel readings tighten the estimate; if they
+            # do not, report the arrival without the sensed neighbours (they stay unknown and
+            # are looked at again from another cell) rather than mark the wrong cells.
+            if self._uncertain_since is None:
+                self._uncertain_since = t
+                self._log(t, 3, f"pose too uncertain to place the robot in {self.cell}: waiting")
+            if t - self._uncertain_since < UNCERTAIN_WAIT_S:
+                return self._wheels(t, (0, 0), "uncertain")
+            self._log(t, 3, f"still uncertain in {self.cell}: its neighbours are left unknown")
+            self._sensed = {}
+        self._uncertain_since = None
         sensed = dict(self._sensed)
         self._sensed = {}
         self._emit_events(t, self.planner.on_arrival(self.cell, sensed))
@@ -561,14 +584,12 @@ class Controller:
         out = self._wheels(t, (0, 0), "bump")
         x, y, th = self.localizer.pose
         left, right = bool(f.bump_left), bool(f.bump_right)
-        contact = 0.0 if left == right else (math.radians(50) if left else -math.radians(50))
-        a = th + contact
-        # The neighbour of our cell that lies in the direction of the contact.
-        k = round(a / (math.pi / 2)) % 4
-        dx, dy = ((1, 0), (0, 1), (-1, 0), (0, -1))[k]
-        hit = (self.cell[0] + dx, self.cell[1] + dy)
-        nxt = self._path_cells[0] if self._path_cells else None
         front = left == right
+        side = "front" if front else ("front_left" if left else "front_right")
+        # The neighbour the contact points at, if the estimate is certain enough to say.
+        facts = self.tracker.on_obstacle(x, y, th, self.localizer.cov, side, "bump")
+        hit = facts[0].cell if facts and facts[0].kind == "obstacle" else None
+        nxt = self._path_cells[0] if self._path_cells else None
         self._bumps_here = self._bumps_here + 1 if self._bump_cell == self.cell else 1
         self._bump_cell = self.cell
         if nxt is not None and math.dist((x, y), self._centre(nxt)) < ARRIVAL_BUMP_M:
@@ -585,11 +606,12 @@ class Controller:
             self._after_backoff = "sense"
             self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
             return out
-        if nxt is not None and nxt != self.cell and (hit == nxt or self._bumps_here >= 4):
+        if nxt is not None and nxt != self.cell and (
+            (hit is not None and hit == nxt) or (front and self._bumps_here >= 4)
+        ):
             self._log(t, 3, f"bump moving from {self.cell} to {nxt}: marked blocked, backing off, replanning")
             self._emit_events(t, self.planner.on_blocked(self.cell, nxt))
         else:
-            side = "front" if front else ("left" if left else "right")
             self._log(t, 3, f"{side} bump near {hit} moving from {self.cell}: recovering, then retrying")
         self.action = None
         self._path_cells = []
@@ -651,9 +673,15 @@ class Controller:
         # measurement back to the estimate's time by the motion since (at 0.25 m/s a 15 ms
         # offset is ~4 mm, and a consistent bias of that size bends the heading estimate).
         dz, db = self._measurement_lead(t, pts[-1])
-        res = self.localizer.on_payout(payout - dz, pts, t)
+        # The wrap corners are corners of obstacle CELLS; a real obstacle that does not fill its
+        # cells holds the cable up to a cell away from there. Each corner adds its uncertainty.
+        ncorners = len(pts) - 1
+        var_p = ncorners * CORNER_SIGMA_M**2
+        res = self.localizer.on_payout(payout - dz, pts, t, extra_var=var_p)
         if bearing is not None and self.config.use_bearing:
-            self.localizer.on_bearing(wrap_angle(bearing - db), pts[-1], t)
+            r = math.hypot(x - pts[-1][0], y - pts[-1][1])
+            var_b = (CORNER_SIGMA_M / max(r, 0.1)) ** 2 if ncorners else 0.0
+            self.localizer.on_bearing(wrap_angle(bearing - db), pts[-1], t, extra_var=var_b)
         if not res.accepted and res.reason == "gated":
             h = self.localizer.health
             if h.consecutive_rejected_payout in (10, 100, 1000):

@@ -178,28 +178,35 @@ class Localizer:
         self._ekf.predict(np.array(om.arc_step(pose, inc)), F, Q)
 
     # --- measurements -------------------------------------------------------------------------
-    def on_payout(self, payout_m: float, corners: Sequence[Point], t: float) -> UpdateResult:
+    def on_payout(
+        self, payout_m: float, corners: Sequence[Point], t: float, extra_var: float = 0.0
+    ) -> UpdateResult:
+        """extra_var: variance added to R for what the model does not know (corner positions)."""
         self.t_last = t
         if not self.use_payout:
             return UpdateResult("payout", False, math.nan, math.nan, math.nan, "disabled")
         hx, H = payout_model(self._ekf.x, corners)
         if H is None:
             return UpdateResult("payout", False, math.nan, math.nan, math.nan, "degenerate")
-        res = self._update("payout", payout_m, hx, H, self._R_payout, wrap=False)
+        R = self._R_payout if extra_var <= 0.0 else self._R_payout + extra_var
+        res = self._update("payout", payout_m, hx, H, R, wrap=False)
         if res.accepted:
             self._consecutive_rejected_payout = 0
         elif res.reason == "gated":
             self._consecutive_rejected_payout += 1
         return res
 
-    def on_bearing(self, bearing_rad: float, last_corner: Point, t: float) -> UpdateResult:
+    def on_bearing(
+        self, bearing_rad: float, last_corner: Point, t: float, extra_var: float = 0.0
+    ) -> UpdateResult:
         self.t_last = t
         if not self.use_bearing:
             return UpdateResult("bearing", False, math.nan, math.nan, math.nan, "disabled")
         hx, H = bearing_model(self._ekf.x, last_corner)
         if H is None:
             return UpdateResult("bearing", False, math.nan, math.nan, math.nan, "degenerate")
-        return self._update("bearing", bearing_rad, hx, H, self._R_bearing, wrap=True)
+        R = self._R_bearing if extra_var <= 0.0 else self._R_bearing + extra_var
+        return self._update("bearing", bearing_rad, hx, H, R, wrap=True)
 
     def _update(
         self, kind: str, z: float, hx: float, H: np.ndarray, R: np.ndarray, wrap: bool

@@ -111,6 +111,7 @@ def check_path(
     path: Iterable[Cell],
     center: Callable[[Cell], Point],
     limit: float,
+    clearance: float = 0.0,
 ) -> Check:
     # `start` is where the cable copy's robot already is; kept for callers' clarity.
     del start
@@ -123,8 +124,39 @@ def check_path(
         p = center(cell)
         if cab.move_to(p).crossed:
             return Check(False, "crossing", cab, longest, cab.length(), i)
+        if clearance > 0 and _too_close(cab, p, clearance):
+            return Check(False, "clearance", cab, longest, cab.length(), i)
         n = cab.length()
         longest = max(longest, n)
         if n > limit + 1e-9:
             return Check(False, "length", cab, longest, n, i)
     return Check(True, "", cab, longest, cab.length(), i + 1)
+
+
+def _too_close(cab, p: Point, clearance: float) -> bool:
+    """Whether p lies within `clearance` of a fixed cable segment (not the attached one; the last
+    fixed one only away from its end, where the robot retreating along the cable must get to).
+
+    The model's corners are cell corners while the true cable bends round the real, smaller
+    obstacles, so the two may lie up to about a cell apart: keeping clear of the model by that much
+    keeps the robot off the true cable too."""
+    pts = cab.anchors
+    for k in range(len(pts) - 1):
+        a, b = pts[k], pts[k + 1]
+        if k == len(pts) - 2:
+            # Shorten the last fixed segment by the clearance at its end (the last anchor).
+            ln = math.dist(a, b)
+            if ln <= clearance:
+                continue
+            t = (ln - clearance) / ln
+            b = (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]))
+        if _seg_dist(p, a, b) < clearance:
+            return True
+    return False
+
+
+def _seg_dist(p: Point, a: Point, b: Point) -> float:
+    vx, vy = b[0] - a[0], b[1] - a[1]
+    vv = vx * vx + vy * vy
+    t = 0.0 if vv == 0 else max(0.0, min(1.0, ((p[0] - a[0]) * vx + (p[1] - a[1]) * vy) / vv))
+    return math.hypot(p[0] - a[0] - t * vx, p[1] - a[1] - t * vy)

@@ -7,13 +7,22 @@ Data structures (paper's names):
      cells stacked into O: its top is the sub-list being covered;
   U  unreachable cells: known free, not covered, V̄ > L - margin (`self.unreach`).
 V̄ is the exact Euclidean geodesic from S through known free cells (core.potential), recomputed after
-every arrival that reveals cells (cheap on the known window); a new hole in the known free space is
-the paper's internal obstacle (step 3), and its saddle line follows from the winding angle of the
-shortest paths around it.
+every arrival that reveals cells (on large maps: a grid-step bound in between, exact every few
+arrivals, on loop closure and before O is declared empty). A new hole in the known free space is the
+paper's internal obstacle (step 3); its saddle line is where the winding angle of the shortest paths
+round it jumps by more than pi, and it is a virtual boundary for travel.
+
+Split cells: covering a cell that breaks the current corridor's frontier (its open and unreachable
+cells, 8-connected) into more pieces; the nearest piece is continued, the others stacked. Pieces
+that touch again merge. Next cell: the current sub-list's cells within one D of its lowest V̄ (a
+contour band), nearest by travel first (see `_candidates`).
 
 Every move is checked against the planner's own cable model: a Cable over every cell not known to be
-free (unknown cells count as blocked, so the model only ever lies in known free space and the true
-cable, over the real obstacles, is never longer than the model).
+free (unknown cells count as blocked, so the model only lies in known free space and the true cable,
+over the real obstacles, is never longer). A route must not cross the model, keep it under the
+limit, stay clear of its fixed part, and arrive with the cable close to V̄ (else the robot first
+retreats along the cable: the paper's retreat across the saddle line). Cells no route reaches now are
+deferred and retried from S before the robot gives up on them (an "unreachable" event).
 """
 
 from __future__ import annotations
@@ -47,11 +56,18 @@ class TCPlanner:
     # larger ones every `exact_every` arrivals, on every loop closure and before O is found empty.
     exact_window_cells = 6400
     exact_every = 16
-    degree_rule = "window"
+    # Tuning knobs (class attributes so benches and tests can vary them):
+    # arriving with the cable up to this many cells over V̄ (or this share of the slack left under
+    # the limit) needs no retreat first; beyond, the route is in the wrong class (paper step 3.4).
+    class_tol_cells = 0.5
     slack_share = 0.0
+    # Saddle lines are hard virtual boundaries for travel (a route ignoring them is a fallback).
+    virtual_hard = True
+    # Keep this many cells between the robot and the fixed part of the cable model (the true
+    # cable bends round the real corners, inside the model's cells).
+    clearance_cells = 0.75
+    # Step onto an open cell next to the robot when the contour continues diagonally.
     stepping_stones = True
-    min_corridor_cells = 1
-    soft_band = 0.0
     window_cells = 1.0  # candidates: V̄ within this many D of the lowest open V̄ in the corridor
 
     def __init__(self, base: Point, cell_size: float, cable_length: float, *, margin: float = 0.0):
@@ -61,7 +77,8 @@ class TCPlanner:
         self.limit = self.L - float(margin)
         # A path whose cable on arrival exceeds V̄(target) by more than this goes round an obstacle
         # the long way (across a saddle line); a retreat along the cable is preferred then.
-        self.class_tol = 0.5 * self.D
+        self.class_tol = self.class_tol_cells * self.D
+        self.clearance = self.clearance_cells * self.D
         self.events: list = []
         self._popped = 0
         self.cell: Cell = (0, 0)
@@ -381,13 +398,6 @@ class TCPlanner:
         self._ncomp[cur] = len(comps)
         if len(comps) <= before:
             return
-        # A remnant of one or two cells left by a wall is not a corridor: it stays in this
-        # sub-list (the nearest-first choice picks it up) instead of becoming a split.
-        big = [c for c in comps if len(c) >= self.min_corridor_cells]
-        if len(big) < 2:
-            return
-        small = [x for c in comps if len(c) < self.min_corridor_cells for x in c]
-        comps = big
         # The corridor whose entry is nearest is continued: entering it costs the least, and the
         # others are covered later from the split cell (LIFO: the nearest alternate first).
         dist = bfs(self.cell, self._covered)
@@ -398,7 +408,6 @@ class TCPlanner:
             return (best, vmin, comp[0])
 
         ranked = sorted(comps, key=entry)
-        ranked[0] = sorted(ranked[0] + small)
         stacked: list[int] = []
         self.stack.pop()
         for comp in reversed(ranked[1:]):
@@ -475,27 +484,11 @@ class TCPlanner:
         dist = bfs(self.cell, self._covered, self._edge_ok)
 
         def key(c: Cell) -> tuple:
-            # Nearest first (travel is the cost); then the cell with the fewest uncovered free or
-            # unknown neighbours (an end of the contour arc, a cell by a wall: taking it now
-            # leaves nothing isolated behind, as in Warnsdorff's rule); then lower V̄; the cell
-            # itself breaks exact ties deterministically.
-            if self.degree_rule == "window":
-                deg = sum(1 for d in NEIGHBOURS if _add(c, d) in window)
-            elif self.degree_rule == "all":
-                deg = sum(1 for d in NEIGHBOURS if self.grid.state(_add(c, d)) in (FREE, UNKNOWN))
-            elif self.degree_rule == "mixed":
-                deg = sum(
-                    1 for d in NEIGHBOURS if _add(c, d) in window or self.grid.state(_add(c, d)) == UNKNOWN
-                )
-            else:
-                deg = 0
-            steps = self._steps_to(c, dist)
-            if self.soft_band:
-                # Cells above the band cost extra in proportion: a next-door cell a little higher
-                # beats a detour to the band, a far-up one does not.
-                over = max(0.0, self.grid.vbar(c) - (vmin + self.D)) / self.D
-                return (steps + self.soft_band * over, deg, round(self.grid.vbar(c), 9), c)
-            return (steps, deg, round(self.grid.vbar(c), 9), c)
+            # Nearest first (travel is the cost); then the cell with the fewest open neighbours in
+            # the band (an end of the contour arc: sweeping from an end leaves nothing behind, as
+            # in Warnsdorff's rule); then lower V̄; the cell itself breaks exact ties.
+            deg = sum(1 for d in NEIGHBOURS if _add(c, d) in window)
+            return (self._steps_to(c, dist), deg, round(self.grid.vbar(c), 9), c)
 
         ranked = sorted(window, key=key)
         if self.stepping_stones and ranked and self._steps_to(ranked[0], dist) == 2:
@@ -578,7 +571,7 @@ class TCPlanner:
 
     def _edge_ok(self, a: Cell, b: Cell) -> bool:
         """A step is allowed unless it crosses a saddle line (a virtual boundary)."""
-        if not self._virtual or not self._saddle_edges:
+        if not self.virtual_hard or not self._virtual or not self._saddle_edges:
             return True
         return (min(a, b), max(a, b)) not in self._saddle_edges
 
@@ -603,7 +596,7 @@ class TCPlanner:
             path = self._direct_path(c)
             if path is None:
                 continue
-            chk = check_path(self.cable, self.cell, path, self._center, self.limit)
+            chk = check_path(self.cable, self.cell, path, self._center, self.limit, self.clearance)
             if chk.ok and self._good_class(c, chk.final_length):
                 return self._travel(c, path, chk)
         for c in cands:
@@ -669,7 +662,9 @@ class TCPlanner:
         options.sort(key=lambda o: (o[0], o[1]))
         best_valid = None
         for _, _, retreat, travel in options:
-            chk = check_path(self.cable, self.cell, retreat + travel, self._center, self.limit)
+            chk = check_path(
+                self.cable, self.cell, retreat + travel, self._center, self.limit, self.clearance
+            )
             if not chk.ok:
                 continue
             if self._good_class(c, chk.final_length):
