@@ -35,15 +35,22 @@ def run(args: argparse.Namespace) -> int:
     costs: list[float] = []
     sim_total = wall_total = 0.0
     tmp = Path(tempfile.mkdtemp(prefix="tc-robot-bench-"))
-    print(f"{'world':<18}{'seed':>5}{'n':>6}{'coverage':>10}{'l/(nD)':>8}{'cross':>7}{'over':>6}"
-          f"{'home':>6}{'sim s':>8}{'wall s':>8}{'x rt':>7}")
+    print(
+        f"{'world':<18}{'seed':>5}{'n':>6}{'coverage':>10}{'l/(nD)':>8}{'cross':>7}{'over':>6}"
+        f"{'home':>6}{'sim s':>8}{'wall s':>8}{'x rt':>7}"
+    )
     for name in names:
         world = load_world(name)
         for seed in range(args.seeds):
-            rec = None if args.no_log else FlightRecorder(tmp, prefix=f"{name}-{seed}", recover_unfinished=False)
+            rec = (
+                None
+                if args.no_log
+                else FlightRecorder(tmp, prefix=f"{name}-{seed}", recover_unfinished=False)
+            )
             t0 = time.perf_counter()
-            res = run_fullstack(world, profile=args.profile, seed=seed, noise=args.noise, recorder=rec,
-                                measure_frames=True)
+            res = run_fullstack(
+                world, profile=args.profile, seed=seed, noise=args.noise, recorder=rec, measure_frames=True
+            )
             if rec is not None:
                 rec.close()
             wall = time.perf_counter() - t0
@@ -52,9 +59,11 @@ def run(args: argparse.Namespace) -> int:
             costs += res.frame_cost_ms
             sim_total += res.sim_time_s
             wall_total += wall
-            print(f"{name:<18}{seed:>5}{r['accessible_cells']:>6}{r['coverage']:>10.4f}{r['ratio']:>8.3f}"
-                  f"{r['cable_crossings']:>7}{r['over_tension_events']:>6}{str(r['returned_to_base']):>6}"
-                  f"{res.sim_time_s:>8.1f}{wall:>8.1f}{res.sim_time_s / wall:>7.1f}")
+            print(
+                f"{name:<18}{seed:>5}{r['accessible_cells']:>6}{r['coverage']:>10.4f}{r['ratio']:>8.3f}"
+                f"{r['cable_crossings']:>7}{r['over_tension_events']:>6}{str(r['returned_to_base']):>6}"
+                f"{res.sim_time_s:>8.1f}{wall:>8.1f}{res.sim_time_s / wall:>7.1f}"
+            )
     summary = {
         "runs": len(rows),
         "min_coverage": round(min(r["coverage"] for r in rows), 4),
@@ -65,7 +74,11 @@ def run(args: argparse.Namespace) -> int:
         "x_realtime": round(sim_total / wall_total, 1),
         "frame_cost_ms": round(statistics.median(costs), 4) if costs else None,
     }
-    print(f"frame cost (parse + EKF + tracker + planner + recorder), median {summary['frame_cost_ms']} ms, "
-          f"p99 {sorted(costs)[int(0.99 * (len(costs) - 1))]:.3f} ms over {len(costs)} chunks" if costs else "")
+    print(
+        f"frame cost (parse + EKF + tracker + planner + recorder), median {summary['frame_cost_ms']} ms, "
+        f"p99 {sorted(costs)[int(0.99 * (len(costs) - 1))]:.3f} ms over {len(costs)} chunks"
+        if costs
+        else ""
+    )
     print(json.dumps(summary))
     return 0

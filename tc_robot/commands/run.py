@@ -105,7 +105,9 @@ def _run(args: argparse.Namespace) -> int:
         from tc_robot.paths import default_log_dir
         from tc_robot.shell.recorder import FlightRecorder
 
-        recorder = FlightRecorder(Path(cfg.log_dir) if cfg.log_dir else default_log_dir(), recover_unfinished="background")
+        recorder = FlightRecorder(
+            Path(cfg.log_dir) if cfg.log_dir else default_log_dir(), recover_unfinished="background"
+        )
         from tc_robot.shell.metadata import write_run_metadata
 
         write_run_metadata(recorder, cfg, profile, calibration, world, seed=args.seed, noise=args.noise)

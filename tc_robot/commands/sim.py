@@ -25,9 +25,8 @@ def add_arguments(parser) -> None:
 
 
 def run(args) -> int:
-    from tc_robot.world import load_world
-
     from tc_robot.errors import ConfigError
+    from tc_robot.world import load_world
 
     try:
         world = load_world(args.world)
@@ -79,7 +78,12 @@ def _fullstack(args, world) -> int:
         rec = FlightRecorder(Path(tempfile.mkdtemp(prefix="tc-robot-sim-")), recover_unfinished=False)
     try:
         res = run_fullstack(
-            world, profile=args.profile, seed=args.seed, noise=args.noise, recorder=rec, max_sim_s=args.max_sim_s
+            world,
+            profile=args.profile,
+            seed=args.seed,
+            noise=args.noise,
+            recorder=rec,
+            max_sim_s=args.max_sim_s,
         )
     finally:
         if rec is not None:
@@ -95,7 +99,8 @@ def _fullstack(args, world) -> int:
             f"{res.sim_time_s:.1f} s simulated in {res.wall_s:.1f} s ({res.x_realtime:.0f}x real time)"
         )
         print(
-            f"coverage {rep['visited_cells']}/{rep['accessible_cells']} cells ({100 * rep['coverage']:.1f}%), "
+            f"coverage {rep['visited_cells']}/{rep['accessible_cells']} cells "
+            f"({100 * rep['coverage']:.1f}%), "
             f"path {rep['path_length_m']:.2f} m = {rep['ratio']:.3f} x nD, collisions {rep['collisions']}"
         )
         print(

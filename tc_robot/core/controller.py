@@ -22,12 +22,13 @@ from tc_robot.core import foxglove
 from tc_robot.core.cable_estimate import EstimatedCable
 from tc_robot.core.calibration import Calibration
 from tc_robot.core.ekf import Localizer
-from tc_robot.core.grid import FREE, NEIGHBOURS, OBSTACLE
+from tc_robot.core.grid import COVERED, FREE, NEIGHBOURS, OBSTACLE
 from tc_robot.core.motion import MotionConfig, MotionExecutor, wrap_angle
 from tc_robot.core.oi import commands as cmd
 from tc_robot.core.oi.frames import SensorFrame
 from tc_robot.core.oi.stream import StreamParser
 from tc_robot.core.planner.base import Action, make_planner
+from tc_robot.core.planner.paths import shortest_path
 from tc_robot.core.profiles import Profile, body_diameter
 from tc_robot.core.sensing import SensorGeometry, classify_neighbour, create2_light_bumper, sensors_for
 from tc_robot.core.tether_proto import TetherParser, TetherReading
@@ -41,9 +42,10 @@ OI_MODES = ("off", "passive", "safe", "full")
 SETTLE_FRAMES = 3  # frames to wait after stopping before reading the light bumper
 READ_FRAMES = 3  # frames averaged per look
 BACKOFF_M = 0.04
-ARRIVAL_BUMP_M = 0.05
+ARRIVAL_BUMP_M = 0.05  # a bump this close to the next cell's centre means we are in that cell
 UNCERTAIN_WAIT_S = 3.0  # standing still this long for the estimate to place the robot in a cell
-BACKOFF_TIMEOUT_S = 6.0  # a bump this close to the next cell's centre means we are in that cell
+STUCK_BUMPS = 8  # bumps without reaching another cell: abandon coverage, go home
+BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
 STATUS_PERIOD_S = 1.0
 GRID_PERIOD_S = 1.0
 POSE_PERIOD_S = 0.1
@@ -100,7 +102,9 @@ class Controller:
         )
         self.planner = make_planner(cfg.planner, self.base, self.D, self.L, margin=cfg.cable_margin_m)
         self.cable = EstimatedCable(self.planner.grid)
-        self.tracker = CellTracker(self.base, self.D, max_sigma=cfg.max_sigma_m, k_sigma=1.0)
+        # k_sigma 0.5: the EKF covariance is several times wider than the error (NEES under its band),
+        # so a 2-sigma box would refuse nearly every cell; see the issue 5 notes.
+        self.tracker = CellTracker(self.base, self.D, max_sigma=cfg.max_sigma_m, k_sigma=0.5)
         self._uncertain_since: float | None = None
         self.motion = MotionExecutor(
             wheel_base_m=p.wheel_base_m,
@@ -145,7 +149,11 @@ class Controller:
     # ------------------------------------------------------------------ inputs
     def start(self, t: float) -> list[bytes]:
         self._t0 = t
-        self._log(t, 2, f"start: profile {self.profile.name}, D={self.D} m, L={self.L} m, planner {self.config.planner}")
+        self._log(
+            t,
+            2,
+            f"start: profile {self.profile.name}, D={self.D} m, L={self.L} m, planner {self.config.planner}",
+        )
         self._emit_events(t, self.planner.start())
         self._started = True
         # Passive first (Start), then Safe: Safe keeps the firmware's cliff and wheel-drop stops,
@@ -174,7 +182,9 @@ class Controller:
         if last is not None and t - last > cfg.frame_timeout_s:
             if not s.stalled:
                 s.stalled = True
-                self._log(t, 3, f"no valid stream frame for {1000 * (t - last):.0f} ms: wheels stopped, re-syncing")
+                self._log(
+                    t, 3, f"no valid stream frame for {1000 * (t - last):.0f} ms: wheels stopped, re-syncing"
+                )
                 self._emit(t, "/planner/event", {"kind": "safety", "what": "stream_stall"})
             out += self._wheels(t, (0, 0), "stream stall")
             if t - self._last_resync_t >= cfg.resync_interval_s:
@@ -220,7 +230,7 @@ class Controller:
 
     def status(self, t: float) -> dict[str, Any]:
         g = self.planner.grid
-        covered = g.count(3)
+        covered = g.count(COVERED)
         known_free = covered + g.count(FREE)
         x, y, th = self.localizer.pose
         return {
@@ -251,7 +261,9 @@ class Controller:
         s.frames += 1
         s.last_frame_t = t
         self._last_frame = f
-        self._emit(t, "/oi/sensors", {"offset": f.offset, "packets": {str(k): v for k, v in f.values.items()}})
+        self._emit(
+            t, "/oi/sensors", {"offset": f.offset, "packets": {str(k): v for k, v in f.values.items()}}
+        )
         dr0 = self.localizer.odometry_only_pose
         self.localizer.on_odometry(f.values, t)
         dr1 = self.localizer.odometry_only_pose
@@ -389,7 +401,7 @@ class Controller:
         for dx, dy in NEIGHBOURS:
             nb = (cx + dx, cy + dy)
             st = g.state(nb)
-            if st in (OBSTACLE,) or st == 3 or st == FREE:
+            if st in (OBSTACLE, COVERED, FREE):
                 continue
             self._looks.append(_Look(nb, math.atan2(dy, dx)))
         self._looking = None
@@ -500,7 +512,12 @@ class Controller:
         fn: Callable[[], Action | None] | None = getattr(self.planner, "retreat_action", None)
         if fn is not None:
             return fn()
-        return None
+        # A planner without one: the shortest way home through covered cells.
+        if self.cell == (0, 0):
+            return None
+        g = self.planner.grid
+        path = shortest_path(self.cell, (0, 0), lambda c: g.state(c) == COVERED)
+        return None if not path else Action("retreat", tuple(path), (0, 0))
 
     def _move_step(self, t: float) -> list[bytes]:
         s = self.state
@@ -510,7 +527,9 @@ class Controller:
             elif t - self._backoff_since > BACKOFF_TIMEOUT_S:
                 # Pinned against something (the body stalls in contact): stop trying to reach
                 # the exact point; carry on from here.
-                self._log(t, 3, f"back-off did not finish in {BACKOFF_TIMEOUT_S:.0f} s: carrying on from here")
+                self._log(
+                    t, 3, f"back-off did not finish in {BACKOFF_TIMEOUT_S:.0f} s: carrying on from here"
+                )
                 self.motion.cancel()
                 self._backoff_since = None
                 after, self._after_backoff = self._after_backoff, "next"
@@ -567,7 +586,9 @@ class Controller:
         if not self._payout_hold:
             self._payout_hold = True
             self._log(t, 3, f"payout {s.payout_m:.3f} m near L = {self.L} m: forward motion stopped")
-            self._emit(t, "/planner/event", {"kind": "safety", "what": "payout_limit", "payout_m": s.payout_m})
+            self._emit(
+                t, "/planner/event", {"kind": "safety", "what": "payout_limit", "payout_m": s.payout_m}
+            )
         return (0, 0) if wheels[0] * wheels[1] >= 0 else wheels
 
     def _bumped(self, f: SensorFrame) -> bool:
@@ -592,6 +613,9 @@ class Controller:
         nxt = self._path_cells[0] if self._path_cells else None
         self._bumps_here = self._bumps_here + 1 if self._bump_cell == self.cell else 1
         self._bump_cell = self.cell
+        if self._bumps_here >= STUCK_BUMPS and not s.aborting:
+            # Pinned: the estimate and the world disagree here and retrying will not fix it.
+            self._abort(t, f"{self._bumps_here} bumps without leaving cell {self.cell}")
         if nxt is not None and math.dist((x, y), self._centre(nxt)) < ARRIVAL_BUMP_M:
             # Touched the wall beyond the target (the estimate is a centimetre off): the robot is
             # in the cell; back off a little and carry on as if it had stopped on the centre.
@@ -606,8 +630,10 @@ class Controller:
             self._after_backoff = "sense"
             self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
             return out
-        if nxt is not None and nxt != self.cell and (
-            (hit is not None and hit == nxt) or (front and self._bumps_here >= 4)
+        if (
+            nxt is not None
+            and nxt != self.cell
+            and ((hit is not None and hit == nxt) or (front and self._bumps_here >= 4))
         ):
             self._log(t, 3, f"bump moving from {self.cell} to {nxt}: marked blocked, backing off, replanning")
             self._emit_events(t, self.planner.on_blocked(self.cell, nxt))
@@ -637,7 +663,9 @@ class Controller:
 
     def _finish(self, t: float) -> list[bytes]:
         s = self.state
-        self._log(t, 2, "coverage finished: at S with the cable retracted" if not s.aborting else "retreat finished")
+        self._log(
+            t, 2, "coverage finished: at S with the cable retracted" if not s.aborting else "retreat finished"
+        )
         self._emit_grid(t, force=True)
         s.phase = "done"
         s.reason = "aborted: " + s.aborting if s.aborting else "complete"
@@ -659,10 +687,13 @@ class Controller:
         bearing = None
         if r.bearing_ticks is not None and self.profile.tether.bearing_ticks_per_rev:
             bearing = wrap_angle(
-                2 * math.pi * r.bearing_ticks / self.profile.tether.bearing_ticks_per_rev + cal.bearing_offset_rad
+                2 * math.pi * r.bearing_ticks / self.profile.tether.bearing_ticks_per_rev
+                + cal.bearing_offset_rad
             )
         self._emit(
-            t, "/tether/reading", {"seq": r.seq, "payout_m": payout, "bearing_rad": bearing, "status": r.status}
+            t,
+            "/tether/reading",
+            {"seq": r.seq, "payout_m": payout, "bearing_rad": bearing, "status": r.status},
         )
         if not self._reel_worth_fusing(t):
             return []

@@ -52,7 +52,8 @@ def create2_light_bumper(bumper_radius_m: float) -> SensorGeometry:
     names = ("left", "front_left", "center_left", "center_right", "front_right", "right")
     angles = (72.0, 45.0, 15.0, -15.0, -45.0, -72.0)
     sensors = tuple(
-        RangeSensor(n, math.radians(a), 46 + i, 1 << i) for i, (n, a) in enumerate(zip(names, angles, strict=True))
+        RangeSensor(n, math.radians(a), 46 + i, 1 << i)
+        for i, (n, a) in enumerate(zip(names, angles, strict=True))
     )
     return SensorGeometry(sensors=sensors, bumper_radius_m=bumper_radius_m)
 
@@ -67,7 +68,9 @@ def sensors_for(geom: SensorGeometry, heading: float, direction: float) -> list[
     return [s for s in geom.sensors if abs(_wrap(s.angle_rad - rel)) <= geom.match_rad]
 
 
-def _exit_distance(px: float, py: float, ux: float, uy: float, cell_lo: Point, d: float) -> tuple[float, float]:
+def _exit_distance(
+    px: float, py: float, ux: float, uy: float, cell_lo: Point, d: float
+) -> tuple[float, float]:
     """Entry and exit distances of the ray p + s·u through the square [lo, lo + d]²."""
     t0, t1 = -math.inf, math.inf
     for p, u, lo in ((px, ux, cell_lo[0]), (py, uy, cell_lo[1])):
@@ -89,7 +92,7 @@ def classify_neighbour(
     cell_size: float,
     readings: Sequence[tuple[RangeSensor, float]],
 ) -> str | None:
-    """"obstacle", "free" or None (the readings do not decide) for the square at cell_lo.
+    """ "obstacle", "free" or None (the readings do not decide) for the square at cell_lo.
 
     readings: (sensor, averaged analog signal) pairs, for sensors that point at the cell.
     """

@@ -14,18 +14,23 @@ from tc_robot.core.calibration import Calibration
 from tc_robot.core.profiles import Profile, load_profile
 
 
-def write_run_metadata(recorder, cfg: RunConfig, profile: Profile, calibration: Calibration, world=None,
-                       **extra: Any) -> None:
+def write_run_metadata(
+    recorder, cfg: RunConfig, profile: Profile, calibration: Calibration, world=None, **extra: Any
+) -> None:
     """Values are JSON text, so numbers and lists come back exactly."""
     cfg_d = config_to_dict(cfg)
     cfg_d.pop("source", None)
     recorder.metadata("config", {k: json.dumps(v) for k, v in cfg_d.items()})
-    recorder.metadata("profile", {"name": profile.name, "source": str(profile.source), "model": profile.model})
+    recorder.metadata(
+        "profile", {"name": profile.name, "source": str(profile.source), "model": profile.model}
+    )
     recorder.metadata("calibration", {k: json.dumps(v) for k, v in dataclasses.asdict(calibration).items()})
     recorder.metadata("versions", {"tc_robot": __version__, "python": sys.version.split()[0]})
     if world is not None:
-        recorder.metadata("world", {"name": world.name, "source": str(world.source),
-                                    **{k: str(v) for k, v in extra.items()}})
+        recorder.metadata(
+            "world",
+            {"name": world.name, "source": str(world.source), **{k: str(v) for k, v in extra.items()}},
+        )
 
 
 def read_run_metadata(path: str | Path) -> tuple[RunConfig, Profile, Calibration, dict[str, dict[str, str]]]:

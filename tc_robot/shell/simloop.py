@@ -99,7 +99,9 @@ def run_fullstack(
                 if t >= next_truth_cable:
                     next_truth_cable = t + TRUTH_CABLE_PERIOD_S
                     pts = [list(p) for p in sim.tether.points()]
-                    recorder.write("/truth/cable", t, {"t": t, "points": pts, "length_m": sim.tether.length()})
+                    recorder.write(
+                        "/truth/cable", t, {"t": t, "points": pts, "length_m": sim.tether.length()}
+                    )
         if teth:
             rt.tether_rx(teth, t)
         if t >= next_timer:

@@ -835,6 +835,13 @@ class TCPlanner:
         self.plan = list(path)
         return Action("retreat", path, path[-1])
 
+    def retreat_action(self) -> Action | None:
+        """Abandon coverage (the daemon's low battery or stuck abort): home along the cable."""
+        if self.cell == (0, 0) and self.cable_length() < 1e-6:
+            return None
+        path = self._home_path()
+        return None if path is None else self._retreat(path, "abort")
+
     def _home_path(self) -> tuple[Cell, ...] | None:
         """Back along the cable: through its anchors in reverse order, then to S."""
         anchors = self.cable_points()[1:-1]

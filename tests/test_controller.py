@@ -1,0 +1,180 @@
+"""The daemon's pure core: what it sends the robot for what it receives, byte for byte."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import pytest
+
+from tc_robot.config import RunConfig
+from tc_robot.core.calibration import load_calibration
+from tc_robot.core.controller import Controller, stop_commands
+from tc_robot.core.oi import commands as cmd
+from tc_robot.core.oi import packets as P
+from tc_robot.core.oi.stream import encode_stream_frame
+from tc_robot.core.profiles import load_profile
+from tc_robot.core.tether_proto import TetherReading, encode_tether_line
+
+PROFILE = load_profile("create2")
+CAL = load_calibration("default", PROFILE)
+MODE_SAFE, MODE_PASSIVE = 2, 1
+
+
+def make_controller(**cfg) -> Controller:
+    return Controller(PROFILE, CAL, dataclasses.replace(RunConfig(), **cfg))
+
+
+def frame(mode: int = MODE_SAFE, bumps: int = 0, cliff: int = 0, left: int = 0, right: int = 0) -> bytes:
+    values = {i: 0 for i in P.expand(PROFILE.stream_packets)}
+    values.update({7: bumps, 9: cliff, 35: mode, 43: left, 44: right, 25: 2000, 26: 2600})
+    return encode_stream_frame(PROFILE.stream_packets, values)
+
+
+def reel(seq: int, metres: float) -> bytes:
+    ticks = round(metres * PROFILE.tether.ticks_per_metre)
+    return encode_tether_line(TetherReading(seq, ticks, 0, "OK"), PROFILE.tether.bearing_ticks_per_rev)
+
+
+def test_start_enters_safe_not_full_and_starts_the_stream():
+    ctl = make_controller()
+    out = ctl.start(0.0)
+    assert out == [cmd.start(), cmd.safe(), cmd.stream(list(PROFILE.stream_packets))]
+    assert cmd.full() not in out  # Full would switch off the firmware's cliff and wheel-drop stops
+
+
+def test_stop_sequence_is_wheels_off_stream_paused_passive():
+    assert stop_commands() == [bytes([145, 0, 0, 0, 0]), bytes([150, 0]), bytes([128])]
+    ctl = make_controller()
+    ctl.start(0.0)
+    assert ctl.stop(1.0, "test") == stop_commands()
+    assert ctl.done
+
+
+def test_no_frame_for_100_ms_stops_the_wheels_and_re_requests_the_stream():
+    ctl = make_controller()
+    ctl.start(0.0)
+    t = 0.0
+    for _ in range(10):
+        t += 0.015
+        ctl.on_oi_rx(frame(), t)
+        ctl.on_tether_rx(reel(0, 0.0), t)
+    assert ctl.state.phase in ("sensing", "moving")
+    last = t
+    assert ctl.on_timer(last + 0.05) == []  # 50 ms of silence is not a stall yet
+    out = ctl.on_timer(last + 0.12)
+    assert out[0] == cmd.drive_direct(0, 0)
+    assert cmd.stream(list(PROFILE.stream_packets)) in out
+    assert ctl.state.stalled
+
+
+def test_a_cliff_stops_the_wheels_and_safe_is_not_forced_back_until_it_clears():
+    ctl = make_controller()
+    ctl.start(0.0)
+    t = 0.0
+    for _ in range(5):
+        t += 0.015
+        ctl.on_oi_rx(frame(), t)
+    # The firmware drops to Passive on a cliff; the daemon must stop and wait.
+    sent: list[bytes] = []
+    for _ in range(20):
+        t += 0.015
+        sent += ctl.on_oi_rx(frame(mode=MODE_PASSIVE, cliff=1), t)
+    assert cmd.drive_direct(0, 0) in sent
+    assert cmd.safe() not in sent
+    assert ctl.state.phase == "hold" and ctl.state.hold_reason == "cliff"
+    # Cliff gone, still Passive: Safe only after hazard_clear_s of clear frames.
+    clear_from = t
+    sent = []
+    while t < clear_from + ctl.config.safety.hazard_clear_s - 0.1:
+        t += 0.015
+        sent += ctl.on_oi_rx(frame(mode=MODE_PASSIVE), t)
+    assert cmd.safe() not in sent
+    for _ in range(20):
+        t += 0.015
+        sent += ctl.on_oi_rx(frame(mode=MODE_PASSIVE), t)
+    assert cmd.safe() in sent
+
+
+def test_same_inputs_give_the_same_commands():
+    def run() -> list[bytes]:
+        ctl = make_controller()
+        out = ctl.start(0.0)
+        t = 0.0
+        for k in range(200):
+            t += 0.015
+            out += ctl.on_oi_rx(frame(left=k, right=k), t)
+            if k % 4 == 0:
+                out += ctl.on_tether_rx(reel(k, 0.001 * k), t + 0.001)
+            out += ctl.on_timer(t + 0.002)
+        return out
+
+    assert run() == run()
+
+
+def test_the_shipped_config_example_loads():
+    from pathlib import Path
+
+    from tc_robot.config import load_config
+
+    cfg = load_config(Path(__file__).parent.parent / "systemd" / "tc-robot.toml")
+    assert cfg.port == "/dev/irobot" and cfg.safety.frame_timeout_s == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize(
+    ("text", "field"),
+    [
+        ("cable_lenght_m = 5.0\n", "cable_lenght_m"),
+        ("cable_length_m = 'five'\n", "cable_length_m"),
+        ("cruise_mm_s = 900\n", "cruise_mm_s"),
+        ("[safety]\nframe_timeout_s = -1\n", "safety.frame_timeout_s"),
+        ("use_bearing = 1\n", "use_bearing"),
+        ("base = [1.0]\n", "base"),
+        ("planner = 'spiral'\n", "planner"),
+    ],
+)
+def test_a_bad_config_is_refused_naming_file_and_field(tmp_path, text, field):
+    from tc_robot.config import load_config
+    from tc_robot.errors import ConfigError
+
+    f = tmp_path / "config.toml"
+    f.write_text(text)
+    with pytest.raises(ConfigError) as e:
+        load_config(f)
+    assert str(f) in str(e.value) and field in str(e.value)
+
+
+def test_full_stack_covers_a_room_without_crossing_and_comes_home():
+    from tc_robot.shell.simloop import run_fullstack
+    from tc_robot.world import load_world
+
+    res = run_fullstack(load_world("small-room"), noise="realistic", seed=1, max_sim_s=1500)
+    r = res.report
+    assert r["coverage"] >= 0.99, r
+    assert r["cable_crossings"] == 0 and r["over_tension_events"] == 0
+    assert r["returned_to_base"] and r["wheels_stopped"] and r["oi_mode"] == "passive"
+    assert res.status["state"] == "done"
+
+
+def test_motion_executor_holds_the_line_between_cell_centres():
+    from tc_robot.core.motion import MotionExecutor
+
+    m = MotionExecutor(wheel_base_m=0.235)
+    # Start 3 cm left of the line (0,0) -> (1,0), heading along it: it must come back onto it.
+    x, y, th = 0.0, 0.03, 0.0
+    m.follow([(1.0, 0.0)], start=(0.0, 0.0))
+    dt, worst_late = 0.015, 0.0
+    for _ in range(2000):
+        (r, l_), done = m.step(x, y, th)
+        v = (r + l_) / 2000.0
+        w = (r - l_) / 1000.0 / 0.235
+        th += w * dt
+        x += v * math.cos(th) * dt
+        y += v * math.sin(th) * dt
+        if x > 0.5:
+            worst_late = max(worst_late, abs(y))
+        if done:
+            break
+    assert done
+    assert math.hypot(x - 1.0, y) <= 0.03
+    assert worst_late < 0.005  # back on the line well before the end
