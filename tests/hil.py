@@ -324,3 +324,35 @@ def find_log(log_dir: Path) -> Path:
     logs = sorted(p for p in log_dir.glob("*.mcap"))
     assert len(logs) == 1, f"expected one log in {log_dir}, found {logs}"
     return logs[0]
+
+
+def wait_driving(log: Path, proc: Proc, timeout: float = 30.0, min_mm_s: int = 100) -> tuple[int, int]:
+    """Poll the daemon's live flight log (it is flushed every timer tick) until its latest wheel
+    command drives both wheels forward at min_mm_s or more; returns that command's speeds."""
+    deadline = time.monotonic() + timeout
+    while True:
+        if not proc.running():
+            raise AssertionError(f"{proc.name} exited ({proc.returncode}) before driving\n{proc.stderr_tail()}")
+        w = None
+        if log.exists():
+            for c in reversed(tx_commands(log)):
+                w = drive_direct_speeds(c.data)
+                if w is not None:
+                    break
+        if w is not None and min(w) >= min_mm_s:
+            return w
+        if time.monotonic() > deadline:
+            raise AssertionError(f"the robot did not drive within {timeout} s (last command {w})")
+        time.sleep(0.05)
+
+
+def rx_bytes(path: Path | str, topic: str = "/oi/rx") -> int:
+    return sum(len(raw(m)) for m in read_log(path, [topic]))
+
+
+def bytes_that_reached_the_port(report: dict) -> int:
+    """What the emulated robot sent minus what its faults and its pty threw away: every one of
+    these bytes must be in the daemon's /oi/rx."""
+    e = report["emulator"]
+    f = e["faults"]
+    return e["oi_bytes_out"] - f["stalled"] - f["unplugged_out"] - f["dropped"] - e["pty_dropped_bytes"]

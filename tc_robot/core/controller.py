@@ -44,6 +44,8 @@ READ_FRAMES = 3  # frames averaged per look
 BACKOFF_M = 0.04
 ARRIVAL_BUMP_M = 0.05  # a bump this close to the next cell's centre means we are in that cell
 UNCERTAIN_WAIT_S = 3.0  # standing still this long for the estimate to place the robot in a cell
+LIGHT_FIX_SIGMA_M = 0.015  # a wall's place from a light-bumper reading (signal model, floor)
+BUMP_FIX_SIGMA_M = 0.01  # the body touching a wall: centre one radius from it
 STUCK_BUMPS = 8  # bumps without reaching another cell: abandon coverage, go home
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
 STATUS_PERIOD_S = 1.0
@@ -111,6 +113,7 @@ class Controller:
             max_wheel_mm_s=min(p.max_wheel_speed_mm_s, 500),
             config=MotionConfig(cruise_mm_s=cfg.cruise_mm_s),
         )
+        self._body_radius = body_diameter(p, self.D) / 2
         self.sensors: SensorGeometry | None = (
             create2_light_bumper(body_diameter(p, self.D) / 2) if p.has_light_bumper else None
         )
@@ -462,8 +465,15 @@ class Controller:
                 self._look_wait = SETTLE_FRAMES
                 self._look_signals = []
                 return out
-            verdict = "free"
+            verdict = "free"  # squarely faced, nothing within range
         self._sensed[lk.cell] = OBSTACLE if verdict == "obstacle" else FREE
+        if verdict == "obstacle":
+            k = NEIGHBOURS.index((lk.cell[0] - self.cell[0], lk.cell[1] - self.cell[1]))
+            for sn, sig in readings:
+                hit = geom.bumper_radius_m + geom.gap(sig)
+                c = math.cos(th + sn.angle_rad - lk.direction)
+                if hit < math.inf and c > 0.9:
+                    self._wall_fix(t, k, hit * c, LIGHT_FIX_SIGMA_M, "light")
         self._emit(
             t, "/planner/event", {"kind": "look", "cell": list(lk.cell), "verdict": verdict, "signals": avg}
         )
@@ -607,12 +617,29 @@ class Controller:
         left, right = bool(f.bump_left), bool(f.bump_right)
         front = left == right
         side = "front" if front else ("front_left" if left else "front_right")
-        # The neighbour the contact points at, if the estimate is certain enough to say.
-        facts = self.tracker.on_obstacle(x, y, th, self.localizer.cov, side, "bump")
-        hit = facts[0].cell if facts and facts[0].kind == "obstacle" else None
+        # The neighbour the contact points at, if the estimate can say which cell we are in.
+        # (The heading is taken as it is: the EKF's heading variance is conservative, and the
+        # bumper only says front / front-left / front-right anyway.)
+        hit = None
+        if self.tracker.certain_cell(x, y, self.localizer.cov) is not None:
+            a = th + {"front": 0.0, "front_left": math.radians(50), "front_right": -math.radians(50)}[side]
+            q = a / (math.pi / 2)
+            if abs(q - round(q)) < 0.4:  # not near a diagonal
+                dx, dy = NEIGHBOURS[round(q) % 4]
+                hit = (self.cell[0] + dx, self.cell[1] + dy)
         nxt = self._path_cells[0] if self._path_cells else None
+        if hit is not None and self.planner.grid.state(hit) == OBSTACLE and hit != nxt:
+            # Only a wall the light bumper already placed: a bump into the cell we were driving
+            # into may be a partial obstacle (or a graze), whose face is not on the cell edge.
+            k = NEIGHBOURS.index((hit[0] - self.cell[0], hit[1] - self.cell[1]))
+            self._wall_fix(t, k, self._body_radius, BUMP_FIX_SIGMA_M, "bump")
         self._bumps_here = self._bumps_here + 1 if self._bump_cell == self.cell else 1
         self._bump_cell = self.cell
+        if self._bumps_here >= 2 * STUCK_BUMPS and s.aborting:
+            # Cannot get out even to go home: stop here (wheels off) and say so.
+            self._log(t, 4, f"stuck in cell {self.cell}: stopping; the robot needs a hand")
+            s.aborting = f"stuck in cell {self.cell}"
+            return out + self._finish(t)
         if self._bumps_here >= STUCK_BUMPS and not s.aborting:
             # Pinned: the estimate and the world disagree here and retrying will not fix it.
             self._abort(t, f"{self._bumps_here} bumps without leaving cell {self.cell}")
@@ -738,6 +765,33 @@ class Controller:
                 return False
         self._fused_at = (t, od[0], od[1], od[2])
         return True
+
+    def _wall_fix(self, t: float, k: int, distance: float, sigma: float, source: str) -> None:
+        """A wall seen or touched in neighbour direction k of our cell, `distance` from the centre.
+
+        Cell worlds put walls on cell edges: the face between our cell and the obstacle cell is
+        a line at a known place, so the reading fixes our position across it. Where the obstacle
+        does not reach its cell edge the reading disagrees by more than the gate and is refused.
+        """
+        x, y, _ = self.localizer.pose
+        if self.tracker.certain_cell(x, y, self.localizer.cov) != self.cell:
+            return
+        dx, dy = NEIGHBOURS[k]
+        cx, cy = self._centre(self.cell)
+        edge = (cx + dx * self.D / 2) if dx else (cy + dy * self.D / 2)
+        offset = edge - distance if (dx > 0 or dy > 0) else -(edge + distance)
+        res = self.localizer.on_wall((float(dx), float(dy)), offset, sigma, t)
+        self._emit(
+            t,
+            "/ekf/wall",
+            {
+                "source": source,
+                "dir": k,
+                "accepted": res.accepted,
+                "innovation": res.innovation,
+                "nis": res.nis,
+            },
+        )
 
     def _measurement_lead(self, t: float, corner: Point) -> tuple[float, float]:
         """How much payout and bearing change between the last frame and t, by the odometry's motion."""

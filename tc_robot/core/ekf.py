@@ -154,6 +154,8 @@ class Localizer:
             "rejected_payout": 0,
             "accepted_bearing": 0,
             "rejected_bearing": 0,
+            "accepted_wall": 0,
+            "rejected_wall": 0,
         }
         self._consecutive_rejected_payout = 0
         self.t_last: float | None = None
@@ -207,6 +209,19 @@ class Localizer:
             return UpdateResult("bearing", False, math.nan, math.nan, math.nan, "degenerate")
         R = self._R_bearing if extra_var <= 0.0 else self._R_bearing + extra_var
         return self._update("bearing", bearing_rad, hx, H, R, wrap=True)
+
+    def on_wall(self, normal: Point, offset: float, sigma: float, t: float) -> UpdateResult:
+        """The robot's centre lies on the line n·p = offset (a wall seen or touched at a known place).
+
+        z = offset, h(x) = nx·x + ny·y, H = [nx, ny, 0]; gated like the others, so a wall that is
+        not where the map says (an obstacle not on its cell edge) is rejected, not fused.
+        """
+        self.t_last = t
+        nx, ny = normal
+        x = self._ekf.x
+        hx = nx * x[0] + ny * x[1]
+        H = np.array([nx, ny, 0.0])
+        return self._update("wall", offset, hx, H, np.array([[sigma * sigma]]), wrap=False)
 
     def _update(
         self, kind: str, z: float, hx: float, H: np.ndarray, R: np.ndarray, wrap: bool

@@ -110,7 +110,13 @@ class MotionExecutor:
             d = math.hypot(px - x, py - y)
             sx, sy = nx - px, ny - py
             beyond = (x - px) * sx + (y - py) * sy > 0.0
-            if d <= c.pass_tol_m or (beyond and d <= 0.5 * math.hypot(sx, sy)):
+            if self._turns_at(px, py, sx, sy):
+                # A corner of the path: reach it before turning. Cutting it would take the body
+                # round the inside of the corner, which is where obstacles are.
+                passed = d <= 1.5 * c.arrive_tol_m
+            else:
+                passed = d <= c.pass_tol_m or (beyond and d <= 0.5 * math.hypot(sx, sy))
+            if passed:
                 self._leg_start = self._points.pop(0)
                 self._passed += 1
             else:
@@ -169,6 +175,16 @@ class MotionExecutor:
                 err = wrap_angle(math.atan2(ly, lx) - math.atan(c.k_cross * e) - theta)
         w = c.k_heading * err  # rad/s
         return self._wheels(v, w), False
+
+    def _turns_at(self, px: float, py: float, sx: float, sy: float) -> bool:
+        """Whether the path bends at way-point (px, py) (more than ~20 degrees)."""
+        if self._leg_start is None:
+            return False
+        lx, ly = px - self._leg_start[0], py - self._leg_start[1]
+        n1, n2 = math.hypot(lx, ly), math.hypot(sx, sy)
+        if n1 < 1e-9 or n2 < 1e-9:
+            return False
+        return (lx * sx + ly * sy) / (n1 * n2) < math.cos(math.radians(20))
 
     def _spin(self, err: float) -> tuple[int, int]:
         c = self.config

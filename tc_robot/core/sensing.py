@@ -107,9 +107,12 @@ def classify_neighbour(
         hit = geom.bumper_radius_m + geom.gap(signal)
         reach = geom.bumper_radius_m + geom.range_m
         if hit < math.inf:
-            if s_in - 0.01 <= hit <= s_out + 0.01:
+            # Anything seen before the far side of the neighbour blocks the way into it: either
+            # it is in the neighbour or between us and it (a wall on the cell edge, seen a
+            # centimetre early through the pose error).
+            if hit <= s_out + 0.01:
                 votes_obstacle += 1
-            elif hit > s_out:
+            else:
                 votes_free += 1
         elif reach >= min(s_out, s_in + 0.5 * cell_size):
             # Nothing seen over (most of) the ray's path through the cell.

@@ -144,6 +144,15 @@ class Simulation:
         self.true_tether.sync(self.now)
         return self.true_tether.cable
 
+    def truth_cable(self) -> tuple[list[list[float]], float]:
+        """The true cable's points and length as they stand, for recording the truth.
+
+        Unlike `tether` this does not sync the cable: syncing on read would change the chord
+        batching, and so the emulator's output, depending on whether anyone records.
+        """
+        tt = self.true_tether
+        return [list(p) for p in tt.cable.anchors] + [list(tt.pos)], tt.length()
+
     @property
     def truth(self) -> tuple[float, float, float]:
         p = self.physics

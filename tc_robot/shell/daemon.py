@@ -89,10 +89,8 @@ class Daemon:
         if t >= self._next_truth_cable:
             self._next_truth_cable = t + 0.1
             with contextlib.suppress(Exception):
-                pts = [list(p) for p in sim.tether.points()]
-                self.recorder.write(
-                    "/truth/cable", t, {"t": t, "points": pts, "length_m": sim.tether.length()}
-                )
+                pts, length = sim.truth_cable()
+                self.recorder.write("/truth/cable", t, {"t": t, "points": pts, "length_m": length})
 
     def _on_reel(self, data: bytes, t: float) -> None:
         self.runtime.tether_rx(data, t)

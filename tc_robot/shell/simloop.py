@@ -98,10 +98,8 @@ def run_fullstack(
                 recorder.write("/truth/pose", t, foxglove.pose_in_frame(t, x, y, th))
                 if t >= next_truth_cable:
                     next_truth_cable = t + TRUTH_CABLE_PERIOD_S
-                    pts = [list(p) for p in sim.tether.points()]
-                    recorder.write(
-                        "/truth/cable", t, {"t": t, "points": pts, "length_m": sim.tether.length()}
-                    )
+                    pts, length = sim.truth_cable()
+                    recorder.write("/truth/cable", t, {"t": t, "points": pts, "length_m": length})
         if teth:
             rt.tether_rx(teth, t)
         if t >= next_timer:
