@@ -259,7 +259,12 @@ class Procs:
 def run_cli(*args: str, timeout: float = 60.0, cwd: Path | None = None) -> subprocess.CompletedProcess:
     """Run a short tc-robot command to completion (output captured)."""
     return subprocess.run(
-        [*CLI, *map(str, args)], capture_output=True, text=True, timeout=timeout, cwd=cwd, stdin=subprocess.DEVNULL
+        [*CLI, *map(str, args)],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=cwd,
+        stdin=subprocess.DEVNULL,
     )
 
 
@@ -332,7 +337,9 @@ def wait_driving(log: Path, proc: Proc, timeout: float = 30.0, min_mm_s: int = 1
     deadline = time.monotonic() + timeout
     while True:
         if not proc.running():
-            raise AssertionError(f"{proc.name} exited ({proc.returncode}) before driving\n{proc.stderr_tail()}")
+            raise AssertionError(
+                f"{proc.name} exited ({proc.returncode}) before driving\n{proc.stderr_tail()}"
+            )
         w = None
         if log.exists():
             for c in reversed(tx_commands(log)):

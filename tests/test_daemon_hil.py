@@ -74,7 +74,16 @@ def test_full_coverage_over_ptys(procs):
     topics = Counter(m.topic for m in read_log(log))
     for topic in ("/oi/rx", "/oi/tx", "/tether/rx", "/clock/timer", "/oi/sensors", "/tether/reading"):
         assert topics[topic] > 100, (topic, topics)
-    for topic in ("/planner/event", "/cmd/motion", "/status", "/ekf/pose", "/ekf/state", "/grid", "/cable", "/log"):
+    for topic in (
+        "/planner/event",
+        "/cmd/motion",
+        "/status",
+        "/ekf/pose",
+        "/ekf/state",
+        "/grid",
+        "/cable",
+        "/log",
+    ):
         assert topics[topic] > 0, (topic, topics)
     assert hil.rx_bytes(log) == hil.bytes_that_reached_the_port(report)
     tx = hil.tx_commands(log)

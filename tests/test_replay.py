@@ -159,7 +159,9 @@ def test_replay_check_fails_when_an_rx_frame_says_bumped(fresh_log, tmp_path):
 def test_replay_check_fails_when_an_rx_chunk_is_dropped(fresh_log, tmp_path):
     target = oi_rx_with_bump(fresh_log)
     altered = tmp_path / "dropped.mcap"
-    assert rewrite(fresh_log, altered, lambda topic, i, p: None if topic == "/oi/rx" and i == target else p) == 1
+    assert (
+        rewrite(fresh_log, altered, lambda topic, i, p: None if topic == "/oi/rx" and i == target else p) == 1
+    )
     rc, out, _ = replay_check(altered)
     assert rc == 1, out
     assert "/oi/tx" in out or "/planner/event" in out
@@ -219,4 +221,3 @@ def test_replay_log_without_metadata_exits_2(fresh_log, tmp_path):
     r = hil.run_cli("replay", stripped, "--check")
     assert r.returncode == 2, r.stdout + r.stderr
     assert "Traceback" not in r.stderr
-

@@ -48,8 +48,17 @@ def test_sim_events_are_json_lines(capsys):
     assert {"extract", "travel", "sense"} <= {e["kind"] for e in events}
 
 
-def test_sim_without_ideal_is_refused(capsys):
-    assert main(["sim", "small-room"]) == 2
+def test_sim_of_an_unknown_world_is_refused_with_a_clear_error(capsys):
+    assert main(["sim", "no-such-world"]) == 2
+    assert "no-such-world" in capsys.readouterr().out
+
+
+def test_full_stack_sim_prints_the_referee_last_and_writes_a_replayable_log(tmp_path, capsys):
+    log = tmp_path / "run.mcap"
+    assert main(["sim", "small-room", "--noise", "none", "--log", str(log)]) == 0
+    rep = json.loads(capsys.readouterr().out.strip().splitlines()[-1])
+    assert rep["coverage"] >= 0.99 and rep["cable_crossings"] == 0 and rep["returned_to_base"]
+    assert main(["replay", str(log), "--check"]) == 0
 
 
 def test_bench_coverage_on_a_directory(tmp_path, capsys):
