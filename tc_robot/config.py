@@ -21,7 +21,7 @@ class SafetyConfig:
     frame_timeout_s: float = 0.10  # no valid stream frame for this long: wheels stop, re-sync
     resync_interval_s: float = 0.5  # re-send the stream request this often while stalled
     hazard_clear_s: float = 2.0  # a cliff / wheel drop must be clear this long before Safe again
-    payout_stop_margin_m: float = 0.03  # payout within this of L stops forward motion
+    payout_stop_margin_m: float = 0.01  # payout within this of L stops motion that pays out more
     low_battery_fraction: float = 0.12  # charge/capacity below this: abort and retreat to S
     tether_timeout_s: float = 0.5  # no reel line for this long: stop (the reel is a safety input)
 
@@ -38,7 +38,7 @@ class RunConfig:
     cable_length_m: float = 5.0  # L
     base: tuple[float, float] = (0.17, 0.17)  # S in the daemon's map frame
     heading_rad: float = 0.0  # the robot's heading at S
-    cable_margin_m: float = 0.05  # the planner keeps the cable this far under L
+    cable_margin_m: float = 0.02  # the planner keeps the cable this far under L (pose error ~1 cm)
     cruise_mm_s: float = 250.0
     max_sigma_m: float = 0.30  # 1-sigma above which cells are not marked (the EKF covariance is wide)
     use_bearing: bool = True

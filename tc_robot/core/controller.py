@@ -46,6 +46,7 @@ ARRIVAL_BUMP_M = 0.05  # a bump this close to the next cell's centre means we ar
 UNCERTAIN_WAIT_S = 3.0  # standing still this long for the estimate to place the robot in a cell
 LIGHT_FIX_SIGMA_M = 0.015  # a wall's place from a light-bumper reading (signal model, floor)
 BUMP_FIX_SIGMA_M = 0.01  # the body touching a wall: centre one radius from it
+STALL_S = 1.5  # wheels driven this long without odometry motion: blocked
 STUCK_BUMPS = 8  # bumps without reaching another cell: abandon coverage, go home
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
 STATUS_PERIOD_S = 1.0
@@ -144,6 +145,7 @@ class Controller:
         self._bump_cell: Cell | None = None
         self._bumps_here = 0
         self._backoff_since: float | None = None
+        self._stall_ref: tuple[float, float, float, float] | None = None
         self._after_backoff = "next"  # after a back-off: "next" action, "return" to centre, "sense"
         self._frame_t: float | None = None
         self._fused_at: tuple[float, float, float, float] | None = None
@@ -291,6 +293,18 @@ class Controller:
             return out
         if self._bumped(f) and s.phase == "moving":
             return out + self._on_bump(t, f)
+        if self._stalled(t) and s.phase in ("moving", "backoff", "sensing"):
+            # Wheels driven but going nowhere (pinned against something the bumper no longer
+            # reports, or held by the cable): treat it as a bump ahead.
+            self._log(t, 3, f"no motion for {STALL_S:.1f} s with the wheels driven: treating it as a bump")
+            self._stall_ref = None
+            if s.phase == "moving":
+                return out + self._on_bump(t, f)
+            self.motion.cancel()
+            s.phase = "backoff"
+            self._after_backoff = "next" if s.phase != "sensing" else "sense"
+            x, y, th = self.localizer.pose
+            self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
         if s.phase == "sensing":
             out += self._sense_step(f, t)
         elif s.phase in ("moving", "backoff"):
@@ -600,6 +614,23 @@ class Controller:
                 t, "/planner/event", {"kind": "safety", "what": "payout_limit", "payout_m": s.payout_m}
             )
         return (0, 0) if wheels[0] * wheels[1] >= 0 else wheels
+
+    def _stalled(self, t: float) -> bool:
+        """True once the wheels have been commanded to move for STALL_S with no odometry motion."""
+        r, l_ = self.state.wheels
+        od = self.localizer.odometry_only_pose
+        if abs(r) < 20 and abs(l_) < 20:
+            self._stall_ref = None
+            return False
+        ref = self._stall_ref
+        if (
+            ref is None
+            or math.hypot(od[0] - ref[1], od[1] - ref[2]) > 0.01
+            or abs(wrap_angle(od[2] - ref[3])) > 0.03
+        ):
+            self._stall_ref = (t, od[0], od[1], od[2])
+            return False
+        return t - ref[0] > STALL_S
 
     def _bumped(self, f: SensorFrame) -> bool:
         return bool(f.bump_left or f.bump_right)
