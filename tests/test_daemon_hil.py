@@ -119,7 +119,7 @@ def test_signal_mid_run_stops_wheels_and_finishes_log(procs, sig):
     assert is_finished(log)
     tx = hil.tx_commands(log)
     before = hil.wheels_commanded_at(tx, t_sig)
-    assert before is not None and min(before) > 0, f"was not driving at the signal: {before}"
+    assert before is not None and before != (0, 0), f"was not driving at the signal: {before}"
     assert [c.data for c in tx[-3:]] == hil.STOP_SEQUENCE
     delays = [c.t - t_sig for c in tx[-3:]]
     assert all(0 <= d <= 0.100 for d in delays), f"stop sequence at {delays} s after the signal"
@@ -133,7 +133,7 @@ def test_kill9_mid_run_log_readable_and_estop_stops_the_wheels(procs, tmp_path):
     run = procs.daemon(emu)
     log = run.log_path()
     hil.wait_driving(log, run)
-    time.sleep(0.5)  # the recorder has flushed a few times; the robot is still driving
+    time.sleep(0.2)  # the recorder flushes every 20 ms timer tick; the robot is still driving
     t_kill = run.send(signal.SIGKILL)
     assert run.wait(timeout=5) == -signal.SIGKILL
 

@@ -14,12 +14,10 @@ import tempfile
 import time
 from pathlib import Path
 
-DEFAULT_WORLDS = "small-room,paper-experiment,empty-room,cluttered"
-
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--worlds", default=DEFAULT_WORLDS, help=f"comma-separated (default {DEFAULT_WORLDS})")
-    p.add_argument("--seeds", type=int, default=3, help="seeds per world (default 3)")
+    p.add_argument("--worlds", default="", help="comma-separated (default: every bundled world)")
+    p.add_argument("--seeds", type=int, default=2, help="seeds per world (default 2)")
     p.add_argument("--profile", default="create2")
     p.add_argument("--noise", choices=("none", "realistic"), default="realistic")
     p.add_argument("--no-log", action="store_true", help="do not record MCAP (measures the core alone)")
@@ -28,9 +26,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from tc_robot.shell.recorder import FlightRecorder
     from tc_robot.shell.simloop import run_fullstack
-    from tc_robot.world import load_world
+    from tc_robot.world import bundled_world_names, load_world
 
-    names = [w.strip() for w in args.worlds.split(",") if w.strip()]
+    names = [w.strip() for w in args.worlds.split(",") if w.strip()] or bundled_world_names()
     rows = []
     costs: list[float] = []
     sim_total = wall_total = 0.0

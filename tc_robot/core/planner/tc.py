@@ -631,24 +631,12 @@ class TCPlanner:
         check and arrives in an acceptable class wins, else the shortest one passing the check.
         """
         chain = self._descent_chain(c)
-        starts: list[tuple[tuple[Cell, ...], Cell]] = [((), self.cell)]
-        anchors = self.cable_points()[1:-1]
-        legs: list[Cell] = []
-        here = self.cell
-        for k in range(len(anchors) - 1, -1, -1):
-            a_cell = self._anchor_cell(anchors, k)
-            if a_cell is None or a_cell == here:
-                continue
-            leg = shortest_path(here, a_cell, self._covered)
-            if leg is None:
-                continue
-            legs.extend(leg)
-            here = a_cell
-            starts.append((tuple(legs), here))
+        starts: list[tuple[tuple[Cell, ...], Cell]] = [((), self.cell), *self._along_cable()]
+        legs, here = starts[-1]
         if here != (0, 0):
             home = shortest_path(here, (0, 0), self._covered)
             if home is not None:
-                starts.append((tuple(legs) + home, (0, 0)))
+                starts.append((legs + home, (0, 0)))
         options: list[tuple[int, int, tuple[Cell, ...], tuple[Cell, ...]]] = []
         for n, (retreat, x) in enumerate(starts):
             seen = []
@@ -842,11 +830,13 @@ class TCPlanner:
         path = self._home_path()
         return None if path is None else self._retreat(path, "abort")
 
-    def _home_path(self) -> tuple[Cell, ...] | None:
-        """Back along the cable: through its anchors in reverse order, then to S."""
+    def _along_cable(self) -> list[tuple[tuple[Cell, ...], Cell]]:
+        """Back along the cable, anchor by anchor (the last wrap corner first): for each, the cells
+        from here to that anchor's cell through covered cells, and that cell."""
         anchors = self.cable_points()[1:-1]
         legs: list[Cell] = []
         here = self.cell
+        out: list[tuple[tuple[Cell, ...], Cell]] = []
         for k in range(len(anchors) - 1, -1, -1):
             a_cell = self._anchor_cell(anchors, k)
             if a_cell is None or a_cell == here:
@@ -856,10 +846,17 @@ class TCPlanner:
                 continue
             legs.extend(leg)
             here = a_cell
+            out.append((tuple(legs), here))
+        return out
+
+    def _home_path(self) -> tuple[Cell, ...] | None:
+        """Back along the cable: through its anchors in reverse order, then to S."""
+        along = self._along_cable()
+        legs, here = along[-1] if along else ((), self.cell)
         leg = shortest_path(here, (0, 0), self._covered)
         if leg is None:
             return None
-        return tuple(legs) + leg
+        return legs + leg
 
     def _final_phase(self) -> Action | None:
         """O has no cell left to try: pick up stragglers, retry deferred cells from S, go home."""
