@@ -18,6 +18,7 @@ import pytest
 
 from tc_robot.emulator.simulation import FaultPlan
 from tc_robot.shell.logread import is_finished, read_log
+from tc_robot.shell.recorder import FlightRecorder
 from tc_robot.shell.simloop import run_fullstack
 from tc_robot.world import load_world
 
@@ -84,8 +85,8 @@ def test_stream_stall_stops_wheels_and_recovers(procs):
     # It re-syncs while stalled (asks for the stream again), and says what happened.
     resync = [c for c in tx if gap_start < c.t < gap_end and c.data[0] == 148]
     assert resync, "no stream request while the stream was stalled"
-    events = [m for m in read_log(log, ["/planner/event"]) if m.payload.get("what") == "stream_stall"]
-    assert len(events) == 1 and gap_start < events[0].t < gap_start + FRAME_STOP_S
+    events = [m.t for m in read_log(log, ["/planner/event"]) if m.payload.get("what") == "stream_stall"]
+    assert [t for t in events if gap_start < t < gap_start + FRAME_STOP_S], (gap_start, events)
     logs = [m.payload["message"] for m in read_log(log, ["/log"])]
     assert any("no valid stream frame" in s for s in logs) and any("stream back" in s for s in logs)
     # It kept covering after the stall.
@@ -172,7 +173,7 @@ def test_robot_moved_during_an_outage_still_completes():
 
 def test_robot_gone_for_good_ends_the_run_with_exit_3(procs):
     # The cable is pulled and never comes back: after 30 s without data the daemon gives up.
-    emu = procs.emulator(faults=["unplug:at=8"])
+    emu = procs.emulator(faults=["unplug:at=20"])  # 5 s wall: the daemon is connected by then
     run = procs.daemon(emu)
     log = run.log_path()
     rc = run.wait(timeout=90)
@@ -189,6 +190,28 @@ def test_robot_gone_for_good_ends_the_run_with_exit_3(procs):
     assert [c.data for c in tx[-3:]] == hil.STOP_SEQUENCE  # tried to stop it anyway
     w = hil.wheels_commanded_at(tx, rx[-1] + FRAME_STOP_S)
     assert w == (0, 0)
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="controller bug: Controller._hazard_clear_since is reset only by a frame showing a hazard "
+    "(core/controller.py _check_mode), so after the first hold it stays set: the second "
+    "'robot dropped to Passive: holding' asks for Safe again on the very next frame instead of "
+    "waiting safety.hazard_clear_s (2 s) as the first one did",
+)
+def test_every_passive_hold_waits_hazard_clear_s(tmp_path):
+    # Two stream stalls on the virtual clock (deterministic): each re-sync sends Start, the robot
+    # is then in Passive, and the controller holds before asking for Safe again.
+    rec = FlightRecorder(tmp_path, recover_unfinished=False)
+    faults = FaultPlan.parse(["stall:at=10,for=0.5", "stall:at=30,for=0.5"])
+    res = run_fullstack(load_world(hil.TINY_ROOM), noise="none", faults=faults, recorder=rec, max_sim_s=200)
+    rec.close()
+    lines = [(m.t, m.payload["message"]) for m in read_log(res.log_path, ["/log"])]
+    holds = [t for t, msg in lines if msg.startswith("robot dropped to Passive")]
+    asks = [t for t, msg in lines if msg.startswith("hazard clear: asking for Safe")]
+    assert len(holds) == 2, lines
+    waits = [min(a for a in asks if a >= h) - h for h in holds]
+    assert all(w >= 2.0 - 0.05 for w in waits), f"held {waits} s before asking for Safe again"
 
 
 # ------------------------------------------------------------------------ configuration

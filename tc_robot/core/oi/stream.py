@@ -56,26 +56,41 @@ def _packet_layout(packet_id: int) -> tuple[tuple[int, ...], struct.Struct]:
     return members, struct.Struct(P.struct_format(members))
 
 
+@lru_cache(maxsize=256)
+def _frame_layout(ids: tuple[int, ...]) -> tuple[struct.Struct, tuple[int, ...], tuple[int, ...]]:
+    """One struct for a whole frame (header, N, then id byte and data per packet, no checksum).
+
+    The emulator encodes one frame every 15 ms of simulated time; packing the frame with one
+    precompiled struct instead of one per packet is most of its encoding cost.
+    """
+    fmt = ">BB"
+    members: list[int] = []
+    for pid in ids:
+        m, _ = _packet_layout(pid)
+        fmt += "B" + P.struct_format(m)[1:]
+        members.append(-1 - pid)  # a negative slot: the id byte itself
+        members.extend(m)
+    return struct.Struct(fmt), tuple(members), P.expand(ids)
+
+
 def encode_stream_frame(ids: Sequence[int], values: Mapping[int, int]) -> bytes:
     """One stream frame as the robot sends it; `values` holds raw ints keyed by member packet id."""
-    out = bytearray((HEADER, 0))
-    for pid in ids:
-        members, st = _packet_layout(pid)
-        out.append(pid)
-        try:
-            out += st.pack(*(values[m] for m in members))
-        except KeyError as e:
-            raise ValueError(f"values: no value for packet {e.args[0]}") from None
-        except struct.error:
-            for m in members:  # name the packet that does not fit
-                P.encode_value(m, values[m])
-            raise
-    n = len(out) - 2
+    st, slots, _ = _frame_layout(tuple(ids))
+    n = st.size - 2
     if n > 255:
         raise ValueError(f"ids: frame body of {n} bytes exceeds the 255 the N byte can express")
-    out[1] = n
-    out.append(-sum(out) & 0xFF)
-    return bytes(out)
+    try:
+        args = [-1 - k if k < 0 else values[k] for k in slots]
+    except KeyError as e:
+        raise ValueError(f"values: no value for packet {e.args[0]}") from None
+    try:
+        out = st.pack(HEADER, n, *args)
+    except struct.error:
+        for k in slots:  # name the packet that does not fit
+            if k >= 0:
+                P.encode_value(k, values[k])
+        raise
+    return out + bytes(((-sum(out)) & 0xFF,))
 
 
 class StreamParser:
