@@ -144,6 +144,8 @@ class Controller:
         self._held_phase = "sensing"
         self._bump_cell: Cell | None = None
         self._bumps_here = 0
+        self._bump_move: tuple[Cell, Cell | None] | None = None
+        self._move_bumps = 0
         self._backoff_since: float | None = None
         self._stall_ref: tuple[float, float, float, float] | None = None
         self._after_backoff = "next"  # after a back-off: "next" action, "return" to centre, "sense"
@@ -688,10 +690,15 @@ class Controller:
             self._after_backoff = "sense"
             self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
             return out
+        move = (self.cell, nxt)
+        self._move_bumps = self._move_bumps + 1 if move == self._bump_move else 1
+        self._bump_move = move
+        # The same move bumped twice: whatever the bumper's side, the body does not fit into that
+        # cell (an obstacle reaching into its far part, beyond the light bumper's range).
         if (
             nxt is not None
             and nxt != self.cell
-            and ((hit is not None and hit == nxt) or (front and self._bumps_here >= 4))
+            and ((hit is not None and hit == nxt) or self._move_bumps >= 2)
         ):
             self._log(t, 3, f"bump moving from {self.cell} to {nxt}: marked blocked, backing off, replanning")
             self._emit_events(t, self.planner.on_blocked(self.cell, nxt))
