@@ -173,10 +173,6 @@ class Emulator(Proc):
         self.info = dict(item.partition("=")[::2] for item in self.stdout.split() if "=" in item)
         assert self.info["oi_pty"] == self.oi, m.group(0)
 
-    def sim_to_wall(self, t_sim: float) -> float:
-        """Roughly the time.monotonic() at which emulated time t_sim happens."""
-        return self.t_start + t_sim / self.time_scale
-
     def stop(self, sig: int = signal.SIGINT, timeout: float = 15.0) -> dict:
         """Stop the emulator and return its final JSON report."""
         self.send(sig)
@@ -240,9 +236,6 @@ class Procs:
 
     def daemon(self, emulator: Emulator | None = None, **kw) -> Daemon:
         return self.add(Daemon(self.workdir, emulator, **kw))
-
-    def proc(self, name: str, args: list[str]) -> Proc:
-        return self.add(Proc(name, args, self.workdir))
 
     def close(self) -> None:
         # Daemons first (so they stop writing to a pty that is about to vanish), then the rest.

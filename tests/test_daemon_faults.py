@@ -151,24 +151,29 @@ def test_unplugged_port_stops_wheels_reconnects_and_completes(procs):
     assert r.returncode == 0, r.stdout + r.stderr
 
 
+def _outage_run(fault: str):
+    # Deterministic (virtual clock, same Controller): the robot drives on blind for the outage.
+    res = run_fullstack(
+        load_world(hil.TINY_ROOM), noise="none", faults=FaultPlan.parse([fault]), max_sim_s=400
+    )
+    return res.report, res.status
+
+
+def test_robot_moved_during_a_short_outage_still_completes():
+    # 2 s blind at the last speed: back to the last arrived cell's centre, then plan afresh.
+    rep, st = _outage_run("unplug:at=18,for=2")
+    assert rep["returned_to_base"] and rep["coverage"] >= 0.99 and not st["aborting"], (rep, st)
+
+
 @pytest.mark.xfail(
     strict=True,
-    reason="controller bug: the robot keeps driving during a link outage; when the stream comes "
-    "back the EKF pose is right but Controller.cell still names the cell it last arrived in, so a "
-    "bump is blamed on the wrong neighbour (a free cell is marked blocked) and the back-off drives "
-    "straight for the old cell's centre, pinned on an obstacle corner for 6 s per try, until it "
-    "gives up: 'stuck in cell ...', coverage lost, not back at S",
+    reason="8 s blind at the last speed drives the robot into a wall and round the obstacle; the "
+    "controller goes back towards the last arrived cell's centre in a straight line, is pinned on "
+    "the obstacle, and ends 'stuck' (wheels stopped) instead of finding its way round",
 )
-def test_robot_moved_during_an_outage_still_completes():
-    # Deterministic (virtual clock, same Controller): the robot drives on blind for the outage.
-    world = load_world(hil.TINY_ROOM)
-    failures = []
-    for fault in ("unplug:at=18,for=2", "unplug:at=32,for=8"):
-        res = run_fullstack(world, noise="none", faults=FaultPlan.parse([fault]), max_sim_s=400)
-        rep, st = res.report, res.status
-        if not (rep["returned_to_base"] and rep["coverage"] >= 0.99 and not st["aborting"]):
-            failures.append((fault, rep["coverage"], rep["returned_to_base"], st["aborting"]))
-    assert not failures, failures
+def test_robot_moved_during_a_long_outage_still_completes():
+    rep, st = _outage_run("unplug:at=32,for=8")
+    assert rep["returned_to_base"] and rep["coverage"] >= 0.99 and not st["aborting"], (rep, st)
 
 
 def test_robot_gone_for_good_ends_the_run_with_exit_3(procs):
@@ -192,13 +197,6 @@ def test_robot_gone_for_good_ends_the_run_with_exit_3(procs):
     assert w == (0, 0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="controller bug: Controller._hazard_clear_since is reset only by a frame showing a hazard "
-    "(core/controller.py _check_mode), so after the first hold it stays set: the second "
-    "'robot dropped to Passive: holding' asks for Safe again on the very next frame instead of "
-    "waiting safety.hazard_clear_s (2 s) as the first one did",
-)
 def test_every_passive_hold_waits_hazard_clear_s(tmp_path):
     # Two stream stalls on the virtual clock (deterministic): each re-sync sends Start, the robot
     # is then in Passive, and the controller holds before asking for Safe again.

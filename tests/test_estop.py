@@ -69,16 +69,7 @@ def test_estop_stops_a_robot_left_driving(procs, estop):
     "tail",
     [
         pytest.param(bytes([145, 0, 150]), id="cut-off-drive-direct"),
-        pytest.param(
-            bytes([137, 0]),
-            id="cut-off-drive",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="emulator bug: estop's zero bytes complete the cut-off Drive as Drive(v=0, r=0); "
-                "emulator/oi_machine.py drive_to_wheels divides by the radius (ZeroDivisionError) and "
-                "`tc-robot emulate` dies",
-            ),
-        ),
+        pytest.param(bytes([137, 0]), id="cut-off-drive"),
         pytest.param(C.stream(STREAM_IDS)[:5], id="cut-off-stream-request"),
     ],
 )

@@ -11,6 +11,7 @@ first bytes then complete).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 import time
 
@@ -31,6 +32,8 @@ def stop_bytes() -> bytes:
 
 
 def run(args: argparse.Namespace) -> int:
+    import termios
+
     import serial
 
     baud = args.baud
@@ -53,10 +56,12 @@ def run(args: argparse.Namespace) -> int:
             port.write(data)
             port.flush()
             time.sleep(0.02)
-    except (OSError, serial.SerialException) as e:
+    except (OSError, serial.SerialException, termios.error) as e:
+        # termios.error: the device vanished between write and drain (flush).
         print(f"tc-robot estop: writing to {args.port}: {e}", file=sys.stderr)
         return 1
     finally:
-        port.close()
+        with contextlib.suppress(Exception):
+            port.close()
     print(f"tc-robot estop: stop sent to {args.port}")
     return 0

@@ -121,6 +121,7 @@ def _run(args: argparse.Namespace) -> int:
         result = asyncio.run(daemon.run())
     except ConnectionError as e:
         print(f"tc-robot run: {e}", file=sys.stderr)
+        print(json.dumps({"reason": str(e), "status": None}))
         return 2
     finally:
         report = server.stop() if server is not None else None

@@ -265,6 +265,11 @@ class Controller:
         if s.stalled:
             s.stalled = False
             self._log(t, 2, "stream back")
+            if s.phase in ("moving", "sensing", "backoff"):
+                # Blind for a while (the robot may have rolled on at its last speed): go back to the
+                # centre of the cell the planner last saw us arrive in, then plan afresh from there.
+                self._after_backoff = "next"
+                self._resume(t)
         s.frames += 1
         s.last_frame_t = t
         self._last_frame = f
@@ -371,6 +376,7 @@ class Controller:
         s = self.state
         if s.phase != "hold":
             self._held_phase = s.phase
+            self._hazard_clear_since = None  # every hold waits its full hazard_clear_s
         s.phase = "hold"
         s.hold_reason = why
         self.motion.cancel()

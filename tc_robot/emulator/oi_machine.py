@@ -163,7 +163,9 @@ def drive_to_wheels(velocity: int, radius: int, wheel_base_mm: float) -> tuple[f
         return float(v), float(v)
     if radius == -1:  # spin clockwise
         return float(-v), float(v)
-    if radius == 1:
+    if radius in (0, 1):
+        # 0 is no special value in the spec, and no arc either; like the Create, treat it as a turn
+        # on the spot rather than divide by it (an estop's zero bytes complete a cut-off Drive so).
         return float(v), float(-v)
     r = max(-MAX_RADIUS_MM, min(MAX_RADIUS_MM, radius))
     half = wheel_base_mm / 2.0

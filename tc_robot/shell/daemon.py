@@ -71,9 +71,11 @@ class Daemon:
         self._next_truth_cable = 0.0
 
     # -- I/O callbacks (on the loop) --------------------------------------------------------------
-    def _send(self, data: bytes) -> None:
+    def _send(self, data: bytes) -> bool:
         if not self.oi.write(data):
             log.debug("not connected: %d command bytes not sent", len(data))
+            return False
+        return True
 
     def _on_oi(self, data: bytes, t: float) -> None:
         self.runtime.oi_rx(data, t)

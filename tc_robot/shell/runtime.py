@@ -8,6 +8,7 @@ flight recorder sees the same topics however the run was driven, and a recorded 
 
 from __future__ import annotations
 
+import base64
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -105,10 +106,15 @@ class Runtime:
 
     def _send(self, t: float, commands: list[bytes]) -> None:
         for c in commands:
-            self.send_oi(c)
+            sent = self.send_oi(c) is not False
             self.commands_sent += 1
             if self.recorder is not None:
-                self.recorder.write_bytes("/oi/tx", t, c)
+                if sent:
+                    self.recorder.write_bytes("/oi/tx", t, c)
+                else:
+                    # Commanded but not written (port gone): logged so, so a reader is not misled.
+                    data = base64.b64encode(c).decode("ascii")
+                    self.recorder.write("/oi/tx", t, {"t": t, "data": data, "sent": False})
         if self.recorder is not None:
             for topic, rt, payload in self.ctl.drain_records():
                 self.recorder.write(topic, rt, payload)
