@@ -51,11 +51,11 @@ STUCK_BUMPS = 8  # bumps without reaching another cell: abandon coverage, go hom
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
 STATUS_PERIOD_S = 1.0
 GRID_PERIOD_S = 1.0
-POSE_PERIOD_S = 0.1
+POSE_PERIOD_S = 0.1  # /ekf/state and /odom at 10 Hz; /ekf/pose every frame
 CORNER_SIGMA_M = 0.10  # how far a wrap corner may be from the obstacle cell's corner
 FUSE_MOVE_M = 0.01  # fuse a reel reading after this much motion ...
 FUSE_TURN_RAD = 0.03  # ... or this much turning ...
-FUSE_IDLE_S = 1.0  # ... or this long standing still  # /ekf/state and /odom at 10 Hz; /ekf/pose every frame
+FUSE_IDLE_S = 1.0  # ... or this long standing still
 
 
 @dataclass
@@ -80,9 +80,7 @@ class ControllerState:
     payout_m: float = 0.0
     tether_status: str = "OK"
     wheels: tuple[int, int] = (0, 0)
-    events: int = 0
     bumps: int = 0
-    replans: int = 0
 
 
 @dataclass
@@ -90,7 +88,6 @@ class Controller:
     profile: Profile
     calibration: Calibration
     config: RunConfig
-    log_level_info: bool = True
     state: ControllerState = field(default_factory=ControllerState)
 
     def __post_init__(self) -> None:
@@ -127,18 +124,14 @@ class Controller:
         self._looking: _Look | None = None
         self._sensed: dict[Cell, int] = {}
         self._records: list[Record] = []
-        self._hazard_since: float | None = None
         self._hazard_clear_since: float | None = None
         self._safe_requested_t: float | None = None
         self._last_resync_t: float = -math.inf
         self._last_status_t = -math.inf
         self._last_grid_t = -math.inf
         self._last_pose_t = -math.inf
-        self._last_frame: SensorFrame | None = None
         self._t0: float | None = None
         self._started = False
-        self._initial_sense_done = False
-        self._stop_sent = False
         self._last_cmd_wheels: tuple[int, int] | None = None
         self._payout_hold = False
         self._held_phase = "sensing"
@@ -272,7 +265,6 @@ class Controller:
                 self._resume(t)
         s.frames += 1
         s.last_frame_t = t
-        self._last_frame = f
         self._emit(
             t, "/oi/sensors", {"offset": f.offset, "packets": {str(k): v for k, v in f.values.items()}}
         )
@@ -334,7 +326,7 @@ class Controller:
                 self._emit(t, "/planner/event", {"kind": "safety", "what": hazard})
                 self._enter_hold(t, hazard)
                 if hazard == "cliff" and s.phase == "hold":
-                    self._mark_ahead_blocked(t, "cliff")
+                    self._mark_ahead_blocked(t)
             out += self._wheels(t, (0, 0), hazard)
             return out
         if s.phase == "connecting":
@@ -383,7 +375,6 @@ class Controller:
 
     def _resume(self, t: float) -> None:
         s = self.state
-        s.replans += 1
         prev = getattr(self, "_held_phase", "sensing")
         if prev == "connecting":
             s.phase = "sensing"
@@ -725,7 +716,7 @@ class Controller:
             self.motion.follow([centre], reverse_ok=front)
         return out
 
-    def _mark_ahead_blocked(self, t: float, why: str) -> None:
+    def _mark_ahead_blocked(self, t: float) -> None:
         if self._path_cells:
             blocked = self._path_cells[0]
             self._emit_events(t, self.planner.on_blocked(self.cell, blocked))
@@ -875,7 +866,6 @@ class Controller:
 
     def _emit_events(self, t: float, events: list) -> None:
         for e in events or []:
-            self.state.events += 1
             d = e.to_dict() if hasattr(e, "to_dict") else dict(e)
             self._emit(t, "/planner/event", d)
 
