@@ -154,7 +154,8 @@ class Controller:
             2,
             f"start: profile {self.profile.name}, D={self.D} m, L={self.L} m, planner {self.config.planner}",
         )
-        self._emit_events(t, self.planner.start())
+        self.planner.start()
+        self._planner_events(t)
         self._started = True
         # Passive first (Start), then Safe: Safe keeps the firmware's cliff and wheel-drop stops,
         # which Full would switch off. Then the stream that everything else runs on.
@@ -510,7 +511,8 @@ class Controller:
         self._uncertain_since = None
         sensed = dict(self._sensed)
         self._sensed = {}
-        self._emit_events(t, self.planner.on_arrival(self.cell, sensed))
+        self.planner.on_arrival(self.cell, sensed)
+        self._planner_events(t)
         self._emit_grid(t, force=True)
         return self._next_action(t)
 
@@ -521,7 +523,7 @@ class Controller:
             act = self._retreat_action()
         else:
             act = self.planner.next_action()
-        self._emit_events(t, self.planner.pop_events() if hasattr(self.planner, "pop_events") else [])
+        self._planner_events(t)
         if act is None:
             return self._finish(t)
         self.action = act
@@ -573,7 +575,8 @@ class Controller:
                 c = self._path_cells.pop(0)
                 self.cell = c
                 if self._path_cells:
-                    self._emit_events(t, self.planner.on_arrival(c, {}))
+                    self.planner.on_arrival(c, {})
+                    self._planner_events(t)
         wheels = self._limit_payout(t, wheels)
         out = self._wheels(t, wheels, s.phase)
         if arrived:
@@ -680,7 +683,8 @@ class Controller:
             self._path_cells.pop(0)
             self.cell = nxt
             if self._path_cells:
-                self._emit_events(t, self.planner.on_arrival(nxt, {}))
+                self.planner.on_arrival(nxt, {})
+                self._planner_events(t)
             self.action = None
             self._path_cells = []
             s.phase = "backoff"
@@ -698,7 +702,8 @@ class Controller:
             and ((hit is not None and hit == nxt) or self._move_bumps >= 2)
         ):
             self._log(t, 3, f"bump moving from {self.cell} to {nxt}: marked blocked, backing off, replanning")
-            self._emit_events(t, self.planner.on_blocked(self.cell, nxt))
+            self.planner.on_blocked(self.cell, nxt)
+            self._planner_events(t)
         else:
             self._log(t, 3, f"{side} bump near {hit} moving from {self.cell}: recovering, then retrying")
         self.action = None
@@ -719,7 +724,8 @@ class Controller:
     def _mark_ahead_blocked(self, t: float) -> None:
         if self._path_cells:
             blocked = self._path_cells[0]
-            self._emit_events(t, self.planner.on_blocked(self.cell, blocked))
+            self.planner.on_blocked(self.cell, blocked)
+            self._planner_events(t)
             self._path_cells = []
             self.action = None
 
@@ -864,8 +870,9 @@ class Controller:
     def _emit(self, t: float, topic: str, payload: dict[str, Any]) -> None:
         self._records.append((topic, t, {"t": t, **payload}))
 
-    def _emit_events(self, t: float, events: list) -> None:
-        for e in events or []:
+    def _planner_events(self, t: float) -> None:
+        """Record what the planner decided since the last call (every planner call is followed by one)."""
+        for e in self.planner.pop_events():
             d = e.to_dict() if hasattr(e, "to_dict") else dict(e)
             self._emit(t, "/planner/event", d)
 
