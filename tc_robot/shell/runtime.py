@@ -9,7 +9,6 @@ flight recorder sees the same topics however the run was driven, and a recorded 
 from __future__ import annotations
 
 import base64
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -120,7 +119,3 @@ class Runtime:
                 self.recorder.write(topic, rt, payload)
         else:
             self.ctl.drain_records()
-
-
-def finite_or_none(v: float) -> float | None:
-    return None if v is None or math.isnan(v) or math.isinf(v) else v
