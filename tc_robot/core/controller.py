@@ -301,8 +301,10 @@ class Controller:
             if s.phase == "moving":
                 return out + self._on_bump(t, f)
             self.motion.cancel()
+            # Stalled while turning to look: back off, then finish the looking (the planner has
+            # not been told of this arrival yet); stalled in a back-off: carry on with the plan.
+            self._after_backoff = "sense" if s.phase == "sensing" else "next"
             s.phase = "backoff"
-            self._after_backoff = "next" if s.phase != "sensing" else "sense"
             x, y, th = self.localizer.pose
             self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
         if s.phase == "sensing":
