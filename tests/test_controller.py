@@ -5,11 +5,13 @@ from __future__ import annotations
 import dataclasses
 import math
 
+import numpy as np
 import pytest
 
 from tc_robot.config import RunConfig
 from tc_robot.core.calibration import load_calibration
 from tc_robot.core.controller import Controller, stop_commands
+from tc_robot.core.grid import OBSTACLE
 from tc_robot.core.oi import commands as cmd
 from tc_robot.core.oi import packets as P
 from tc_robot.core.oi.stream import encode_stream_frame
@@ -178,3 +180,33 @@ def test_motion_executor_holds_the_line_between_cell_centres():
     assert done
     assert math.hypot(x - 1.0, y) <= 0.03
     assert worst_late < 0.005  # back on the line well before the end
+
+
+def test_a_diagonal_bump_beside_a_known_wall_is_the_wall_not_the_cell_ahead():
+    # Driving east along a wall to the south: a front-right bump (contact at -50 degrees) lies
+    # between the next cell and the wall. The wall is known, the next cell is not an obstacle.
+    ctl = make_controller()
+    ctl.cell = (3, 0)
+    ctl.planner.grid.set_state((3, -1), OBSTACLE)
+    assert ctl._contact_neighbour(math.radians(-50), (4, 0)) == (3, -1)
+    # Both neighbours known walls: it cannot tell which one it touched.
+    ctl.planner.grid.set_state((4, 0), OBSTACLE)
+    assert ctl._contact_neighbour(math.radians(-50), (4, 1)) is None
+    # Near an axis the neighbour that way, known or not.
+    assert ctl._contact_neighbour(math.radians(10), (4, 0)) == (4, 0)
+
+
+def test_a_stall_is_put_on_the_one_known_wall_the_body_can_be_touching():
+    ctl = make_controller()
+    ctl.cell = (0, 0)
+    g = ctl.planner.grid
+    for c in ((0, -1), (-1, 0)):
+        g.set_state(c, OBSTACLE)
+    x0, y0 = ctl.base
+    r = ctl._body_radius
+    # Pressed against the south wall, well clear of the west one.
+    ctl.localizer.reset((x0 + 0.01, y0 - (ctl.D / 2 - r), 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    assert ctl._touching_wall((1, 0)) == 3
+    # In the middle of the cell nothing known explains a stall.
+    ctl.localizer.reset((x0, y0, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    assert ctl._touching_wall((1, 0)) is None

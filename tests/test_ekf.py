@@ -191,3 +191,56 @@ def test_golden_numeric_run():
     assert (h.accepted_payout, h.rejected_payout, h.accepted_bearing, h.rejected_bearing) == GOLDEN_COUNTS
     np.testing.assert_allclose(loc.pose, GOLDEN_POSE, rtol=0, atol=1e-10)
     np.testing.assert_allclose(loc.cov, GOLDEN_COV, rtol=1e-8, atol=1e-14)
+
+
+def _wrapped_run(track: bool) -> tuple[Localizer, tuple[float, float, float], tuple[float, float]]:
+    """The cable from S wraps an obstacle whose real corner is 9 cm off the cell corner the map
+    knows; the robot drives an arc round it. Payout and bearing come from the real corner."""
+    rng = np.random.default_rng(7)
+    base, cell_corner, true_corner = (0.0, 0.0), (1.0, 1.0), (0.93, 0.95)
+    cal = Calibration(sigma_payout_m=0.004, sigma_bearing_rad=0.012, k_dist=1e-4, k_rot=2e-4, k_slip=1e-4)
+    truth = (1.3, 0.6, math.pi / 2)
+    loc = Localizer(PROFILE, cal, truth[:2], theta0=truth[2], sigma_xy0=0.003, sigma_theta0=0.005)
+    params = om.OdometryParams("encoders", MPC, 0.235, 0.235)
+    left = right = 0
+    loc.on_odometry(enc(left, right), 0.0)
+    prefix = math.hypot(*true_corner)
+    for k in range(1, 900):
+        dl, dr = 18, 26  # a left-turning arc round the corner
+        left, right = left + dl, right + dr
+        truth = om.arc_step(truth, om.increment_from_counts(dl, dr, params))
+        loc.on_odometry(enc(left, right), k * 0.015)
+        dx, dy = true_corner[0] - truth[0], true_corner[1] - truth[1]
+        payout = prefix + math.hypot(dx, dy) + rng.normal(0, 0.002)
+        bearing = om.wrap_angle(math.atan2(dy, dx) - truth[2] + rng.normal(0, math.radians(0.5)))
+        corners = [base, cell_corner]
+        extra = 0.0
+        if track:
+            corners, extra = loc.track_corners(corners, 0.10)
+        loc.on_payout(payout, corners, k * 0.015, extra_var=extra)
+        loc.on_bearing(bearing, corners[-1], k * 0.015)
+    return loc, truth, true_corner
+
+
+def test_a_wrap_corner_off_its_cell_corner_is_estimated_with_the_pose():
+    loc, truth, true_corner = _wrapped_run(track=True)
+    (cx, cy), P = loc.corner_estimate
+    assert math.hypot(cx - true_corner[0], cy - true_corner[1]) < 0.02
+    assert math.hypot(loc.pose[0] - truth[0], loc.pose[1] - truth[1]) < 0.02
+    assert P.shape == (2, 2) and loc.cov.shape == (3, 3)
+    # With the cell corner taken as exact, the same readings pull the estimate well off.
+    fixed, truth2, _ = _wrapped_run(track=False)
+    assert math.hypot(fixed.pose[0] - truth2[0], fixed.pose[1] - truth2[1]) > 0.05
+
+
+def test_a_corner_leaves_the_state_on_unwrap_and_returns_with_what_it_learnt():
+    loc = Localizer(PROFILE, CAL, (0.0, 0.0))
+    loc.on_odometry(enc(0, 0), 0.0)
+    loc.on_odometry(enc(4000, 4000), 0.015)  # 2 m out along x
+    pts, _ = loc.track_corners([(0.0, 0.0), (1.0, 0.2)], 0.1)
+    assert loc.corner_estimate is not None and pts[-1] == (1.0, 0.2)
+    loc._ekf.x[3] = 1.05  # as if measurements had moved it
+    pts, _ = loc.track_corners([(0.0, 0.0)], 0.1)
+    assert loc.corner_estimate is None and len(loc._ekf.x) == 3
+    pts, _ = loc.track_corners([(0.0, 0.0), (1.0, 0.2)], 0.1)
+    assert pts[-1] == pytest.approx((1.05, 0.2))

@@ -46,6 +46,8 @@ ARRIVAL_BUMP_M = 0.05  # a bump this close to the next cell's centre means we ar
 UNCERTAIN_WAIT_S = 3.0  # standing still this long for the estimate to place the robot in a cell
 LIGHT_FIX_SIGMA_M = 0.015  # a wall's place from a light-bumper reading (signal model, floor)
 BUMP_FIX_SIGMA_M = 0.01  # the body touching a wall: centre one radius from it
+WALL_FIX_MAX_M = 0.08  # a wall fix that would move the estimate further than this is refused
+WALL_SURE_SIGMA_M = 0.008  # ... and, refused while the estimate was this sure, the wall is off its edge
 STALL_S = 1.5  # wheels driven this long without odometry motion: blocked
 STUCK_BUMPS = 8  # bumps without reaching another cell: abandon coverage, go home
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
@@ -145,6 +147,7 @@ class Controller:
         self._frame_t: float | None = None
         self._fused_at: tuple[float, float, float, float] | None = None
         self._vel = (0.0, 0.0, 0.0)  # from odometry: to bring the pose to a reel reading's time
+        self._off_edge: set[tuple[Cell, int]] = set()  # walls found not to lie on their cell edge
 
     # ------------------------------------------------------------------ inputs
     def start(self, t: float) -> list[bytes]:
@@ -299,7 +302,7 @@ class Controller:
             self._log(t, 3, f"no motion for {STALL_S:.1f} s with the wheels driven: treating it as a bump")
             self._stall_ref = None
             if s.phase == "moving":
-                return out + self._on_bump(t, f)
+                return out + self._on_bump(t, f, stall=True)
             self.motion.cancel()
             # Stalled while turning to look: back off, then finish the looking (the planner has
             # not been told of this arrival yet); stalled in a back-off: carry on with the plan.
@@ -639,7 +642,7 @@ class Controller:
     def _bumped(self, f: SensorFrame) -> bool:
         return bool(f.bump_left or f.bump_right)
 
-    def _on_bump(self, t: float, f: SensorFrame) -> list[bytes]:
+    def _on_bump(self, t: float, f: SensorFrame, stall: bool = False) -> list[bytes]:
         """Stop; mark the cell the bumper hit if it is the one we were driving into; recover.
 
         A bump on one side only while passing a known obstacle or wall is a graze (the pose is a
@@ -652,18 +655,28 @@ class Controller:
         left, right = bool(f.bump_left), bool(f.bump_right)
         front = left == right
         side = "front" if front else ("front_left" if left else "front_right")
+        if stall:
+            side = "stall"
         # The neighbour the contact points at, if the estimate can say which cell we are in.
         # (The heading is taken as it is: the EKF's heading variance is conservative, and the
         # bumper only says front / front-left / front-right anyway.)
+        nxt = self._path_cells[0] if self._path_cells else None
         hit = None
         if self.tracker.certain_cell(x, y, self.localizer.cov) is not None:
-            a = th + {"front": 0.0, "front_left": math.radians(50), "front_right": -math.radians(50)}[side]
-            q = a / (math.pi / 2)
-            if abs(q - round(q)) < 0.4:  # not near a diagonal
-                dx, dy = NEIGHBOURS[round(q) % 4]
-                hit = (self.cell[0] + dx, self.cell[1] + dy)
-        nxt = self._path_cells[0] if self._path_cells else None
-        if hit is not None and self.planner.grid.state(hit) == OBSTACLE and hit != nxt:
+            if stall:
+                k = self._touching_wall(nxt)
+                if k is not None:
+                    hit = (self.cell[0] + NEIGHBOURS[k][0], self.cell[1] + NEIGHBOURS[k][1])
+                elif nxt is not None and nxt != self.cell:
+                    hit = nxt  # nothing known explains it: the way ahead is blocked
+            else:
+                a = (
+                    th
+                    + {"front": 0.0, "front_left": math.radians(50), "front_right": -math.radians(50)}[side]
+                )
+                hit = self._contact_neighbour(a, nxt)
+        grazed = hit is not None and hit != nxt and self.planner.grid.state(hit) == OBSTACLE
+        if grazed:
             # Only a wall the light bumper already placed: a bump into the cell we were driving
             # into may be a partial obstacle (or a graze), whose face is not on the cell edge.
             k = NEIGHBOURS.index((hit[0] - self.cell[0], hit[1] - self.cell[1]))
@@ -694,13 +707,15 @@ class Controller:
             self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
             return out
         move = (self.cell, nxt)
-        self._move_bumps = self._move_bumps + 1 if move == self._bump_move else 1
-        self._bump_move = move
+        if not grazed:  # a graze of a known wall says nothing about the cell ahead
+            self._move_bumps = self._move_bumps + 1 if move == self._bump_move else 1
+            self._bump_move = move
         # The same move bumped twice: whatever the bumper's side, the body does not fit into that
         # cell (an obstacle reaching into its far part, beyond the light bumper's range).
         if (
             nxt is not None
             and nxt != self.cell
+            and not grazed
             and ((hit is not None and hit == nxt) or self._move_bumps >= 2)
         ):
             self._log(t, 3, f"bump moving from {self.cell} to {nxt}: marked blocked, backing off, replanning")
@@ -722,6 +737,48 @@ class Controller:
             # reversing would drag the bumper along the wall.
             self.motion.follow([centre], reverse_ok=front)
         return out
+
+    def _contact_neighbour(self, a: float, nxt: Cell | None) -> Cell | None:
+        """The neighbour of our cell that a contact at world angle `a` touched, if one can tell.
+
+        Near an axis it is the neighbour that way. Near a diagonal (a front-left or front-right
+        bump when driving along a wall) it is whichever of the two neighbours either side is a
+        known obstacle, if only one is and it is not the cell we were driving into: grazing a
+        wall the robot already found is by far the likelier touch than news about the next cell.
+        """
+        q = a / (math.pi / 2)
+        if abs(q - round(q)) < 0.4:
+            dx, dy = NEIGHBOURS[round(q) % 4]
+            return (self.cell[0] + dx, self.cell[1] + dy)
+        g = self.planner.grid
+        known = []
+        for k in (math.floor(q) % 4, math.ceil(q) % 4):
+            dx, dy = NEIGHBOURS[k]
+            c = (self.cell[0] + dx, self.cell[1] + dy)
+            if c != nxt and g.state(c) == OBSTACLE:
+                known.append(c)
+        return known[0] if len(known) == 1 else None
+
+    def _touching_wall(self, nxt: Cell | None) -> int | None:
+        """Direction k of the one known wall the body can be touching now (None if not exactly one).
+
+        A stall reports no bumper side: the walls of our cell whose face the estimate puts within
+        three sigmas of the body's edge are the candidates.
+        """
+        x, y, _ = self.localizer.pose
+        P = self.localizer.cov
+        cx, cy = self._centre(self.cell)
+        g = self.planner.grid
+        found = []
+        for k, (dx, dy) in enumerate(NEIGHBOURS):
+            c = (self.cell[0] + dx, self.cell[1] + dy)
+            if c == nxt or g.state(c) != OBSTACLE:
+                continue
+            gap = (cx + dx * self.D / 2 - x) * dx + (cy + dy * self.D / 2 - y) * dy
+            sig = math.sqrt(max(P[0, 0] if dx else P[1, 1], 0.0))
+            if gap - self._body_radius < 3 * sig + 0.005:
+                found.append(k)
+        return found[0] if len(found) == 1 else None
 
     def _mark_ahead_blocked(self, t: float) -> None:
         if self._path_cells:
@@ -769,20 +826,17 @@ class Controller:
             return []
         x, y, _ = self.localizer.pose
         self.cable.move_to((x, y))
-        pts = self.cable.corners()
+        # The wrap corners are corners of obstacle CELLS; a real obstacle that does not fill its
+        # cells holds the cable up to a cell away from there: the localizer estimates the last
+        # corner with the pose and charges the earlier ones' uncertainty to the payout.
+        pts, var_p = self.localizer.track_corners(self.cable.corners(), CORNER_SIGMA_M)
         # The reel samples between stream frames; the estimate is at the last frame. Move the
         # measurement back to the estimate's time by the motion since (at 0.25 m/s a 15 ms
         # offset is ~4 mm, and a consistent bias of that size bends the heading estimate).
         dz, db = self._measurement_lead(t, pts[-1])
-        # The wrap corners are corners of obstacle CELLS; a real obstacle that does not fill its
-        # cells holds the cable up to a cell away from there. Each corner adds its uncertainty.
-        ncorners = len(pts) - 1
-        var_p = ncorners * CORNER_SIGMA_M**2
         res = self.localizer.on_payout(payout - dz, pts, t, extra_var=var_p)
         if bearing is not None and self.config.use_bearing:
-            r = math.hypot(x - pts[-1][0], y - pts[-1][1])
-            var_b = (CORNER_SIGMA_M / max(r, 0.1)) ** 2 if ncorners else 0.0
-            self.localizer.on_bearing(wrap_angle(bearing - db), pts[-1], t, extra_var=var_b)
+            self.localizer.on_bearing(wrap_angle(bearing - db), pts[-1], t)
         if not res.accepted and res.reason == "gated":
             h = self.localizer.health
             if h.consecutive_rejected_payout in (10, 100, 1000):
@@ -817,12 +871,29 @@ class Controller:
         does not reach its cell edge the reading disagrees by more than the gate and is refused.
         """
         x, y, _ = self.localizer.pose
-        if self.tracker.certain_cell(x, y, self.localizer.cov) != self.cell:
+        P = self.localizer.cov
+        if self.tracker.certain_cell(x, y, P) != self.cell:
+            return
+        wall = (self.cell, k)
+        if wall in self._off_edge:
             return
         dx, dy = NEIGHBOURS[k]
         cx, cy = self._centre(self.cell)
         edge = (cx + dx * self.D / 2) if dx else (cy + dy * self.D / 2)
         offset = edge - distance if (dx > 0 or dy > 0) else -(edge + distance)
+        # The gate scales with the covariance; a face a few centimetres inside its cell (furniture
+        # off the grid) must be refused however wide the covariance is. Seen off the edge while
+        # the estimate is sure across it, the wall is never used again.
+        innovation = offset - (dx * x + dy * y)
+        if abs(innovation) > WALL_FIX_MAX_M:
+            if math.sqrt(max(P[0, 0] if dx else P[1, 1], 0.0)) < WALL_SURE_SIGMA_M:
+                self._off_edge.add(wall)
+            self._emit(
+                t,
+                "/ekf/wall",
+                {"source": source, "dir": k, "accepted": False, "innovation": innovation, "nis": None},
+            )
+            return
         res = self.localizer.on_wall((float(dx), float(dy)), offset, sigma, t)
         self._emit(
             t,

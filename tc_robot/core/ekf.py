@@ -13,6 +13,15 @@ Both: y = wrap?(z - h), S = H P Hᵀ + R, d² = yᵀ S⁻¹ y (solve, not inv); 
 
 The payout alone only constrains the range from the last corner; the direction perpendicular to the
 cable is held by odometry (and by the bearing, which observes it through θ).
+
+Wrap corners. The cable model wraps over obstacle CELLS, but a real obstacle rarely fills its cells:
+the true wrap point lies somewhere inside them, up to a cell away from the cell corner. A corner
+error barely moves the payout (∂z/∂c = u_in - u_out, small for a slight bend) but turns the bearing
+by |Δc|/r, and fifty readings a second of the same bias pull the heading over. So when the caller
+hands in the cable's corners through `track_corners`, the last one joins the state,
+x = (x, y, θ, cx, cy), with the cell corner as its prior: payout and bearing then estimate it
+together with the pose (one landmark of EKF-SLAM). When the cable wraps further the corner leaves the
+state with its estimate and covariance, and comes back with them when the cable unwraps to it.
 """
 
 from __future__ import annotations
@@ -32,6 +41,11 @@ from tc_robot.core.oi import odometry as oi_odometry
 Point = tuple[float, float]
 
 PKT_DISTANCE, PKT_ANGLE, PKT_LEFT_ENC, PKT_RIGHT_ENC = 19, 20, 43, 44
+
+# A corner in the state may drift a little while the robot moves: where the cable model wraps a
+# cell and the real cable still runs straight (or the reverse), the best-fitting "corner" moves.
+CORNER_WALK_M2_PER_M = 0.02**2
+CORNER_KEY_DIGITS = 6
 
 # Below this range from the last corner the payout/bearing Jacobians blow up (the cone tip of
 # |p - c|): skip such updates rather than fuse a linearisation that is wrong.
@@ -159,6 +173,9 @@ class Localizer:
         }
         self._consecutive_rejected_payout = 0
         self.t_last: float | None = None
+        # The wrap corner held in x[3:5] (its key), and the ones that left the state.
+        self._corner: tuple[float, float] | None = None
+        self._corner_store: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
 
     # --- prediction ---------------------------------------------------------------------------
     def on_odometry(self, frame_values: Mapping[int, int], t: float) -> None:
@@ -177,7 +194,66 @@ class Localizer:
         pose = (x[0], x[1], x[2])
         F = om.jacobian_state(pose, inc)
         Q = om.process_noise(pose, inc, self.params)
-        self._ekf.predict(np.array(om.arc_step(pose, inc)), F, Q)
+        x_new = np.array(om.arc_step(pose, inc))
+        if len(x) > 3:  # the corner does not move with the robot
+            F, Q = _pad(F, len(x), eye=True), _pad(Q, len(x))
+            Q[3, 3] = Q[4, 4] = CORNER_WALK_M2_PER_M * abs(inc.ds)
+            x_new = np.concatenate([x_new, x[3:]])
+        self._ekf.predict(x_new, F, Q)
+
+    # --- wrap corners -------------------------------------------------------------------------
+    def track_corners(self, anchors: Sequence[Point], sigma_m: float) -> tuple[list[Point], float]:
+        """The cable model's S and wrap corners (cell corners) → the corners as estimated.
+
+        The last corner is put into the state (prior: the given point, σ = sigma_m each axis)
+        unless it is already there; earlier corners keep the estimate they left with. Returns the
+        corners to hand to on_payout/on_bearing, and the payout variance the earlier corners'
+        uncertainty adds (gᵀ P_c g per corner, g = u_in - u_out).
+        """
+        key = _corner_key(anchors[-1]) if len(anchors) > 1 else None
+        if key != self._corner:
+            self._swap_corner(key, anchors[-1], sigma_m)
+        pts = [tuple(anchors[0])]
+        covs: list[np.ndarray | None] = [None]
+        for a in anchors[1:-1]:
+            mean, cov = self._corner_store.get(_corner_key(a), (np.asarray(a, float), None))
+            pts.append((float(mean[0]), float(mean[1])))
+            covs.append(cov)
+        if key is not None:
+            x = self._ekf.x
+            pts.append((float(x[3]), float(x[4])))
+        var = 0.0
+        tail = [*pts[1:], (float(self._ekf.x[0]), float(self._ekf.x[1]))]
+        for i in range(1, len(pts) - 1 if key is not None else len(pts)):
+            cov = covs[i]
+            if cov is None:
+                cov = np.eye(2) * sigma_m**2
+            g = _unit(pts[i], pts[i - 1]) - _unit(tail[i], pts[i])
+            var += float(g @ cov @ g)
+        return pts, var
+
+    @property
+    def corner_estimate(self) -> tuple[Point, np.ndarray] | None:
+        """The wrap corner in the state and its 2x2 covariance (None when the cable runs from S)."""
+        if self._corner is None:
+            return None
+        x, P = self._ekf.x, self._ekf.P
+        return (float(x[3]), float(x[4])), P[3:5, 3:5].copy()
+
+    def _swap_corner(self, key: tuple[float, float] | None, prior: Point, sigma_m: float) -> None:
+        x, P = self._ekf.x.copy(), self._ekf.P.copy()
+        if self._corner is not None:
+            self._corner_store[self._corner] = (x[3:5].copy(), P[3:5, 3:5].copy())
+            x, P = x[:3], P[:3, :3]
+        self._corner = key
+        if key is not None:
+            mean, cov = self._corner_store.get(key, (np.asarray(prior, dtype=float), np.eye(2) * sigma_m**2))
+            # Cross-covariances with the pose are not kept across a swap (slightly optimistic).
+            x = np.concatenate([x, mean])
+            P5 = np.zeros((5, 5))
+            P5[:3, :3], P5[3:, 3:] = P, cov
+            P = P5
+        self._ekf.set_state(x, P)
 
     # --- measurements -------------------------------------------------------------------------
     def on_payout(
@@ -190,6 +266,9 @@ class Localizer:
         hx, H = payout_model(self._ekf.x, corners)
         if H is None:
             return UpdateResult("payout", False, math.nan, math.nan, math.nan, "degenerate")
+        if self._corner is not None:
+            # ∂z/∂c = u(c - c_prev) - u(p - c): the corner in the state is corners[-1].
+            H = np.concatenate([H, _unit(corners[-1], corners[-2]) - H[:2]])
         R = self._R_payout if extra_var <= 0.0 else self._R_payout + extra_var
         res = self._update("payout", payout_m, hx, H, R, wrap=False)
         if res.accepted:
@@ -207,6 +286,8 @@ class Localizer:
         hx, H = bearing_model(self._ekf.x, last_corner)
         if H is None:
             return UpdateResult("bearing", False, math.nan, math.nan, math.nan, "degenerate")
+        if self._corner is not None:
+            H = np.concatenate([H, -H[:2]])  # the angle to c moves opposite to p
         R = self._R_bearing if extra_var <= 0.0 else self._R_bearing + extra_var
         return self._update("bearing", bearing_rad, hx, H, R, wrap=True)
 
@@ -220,7 +301,8 @@ class Localizer:
         nx, ny = normal
         x = self._ekf.x
         hx = nx * x[0] + ny * x[1]
-        H = np.array([nx, ny, 0.0])
+        H = np.zeros(len(x))
+        H[0], H[1] = nx, ny
         return self._update("wall", offset, hx, H, np.array([[sigma * sigma]]), wrap=False)
 
     def _update(
@@ -250,7 +332,8 @@ class Localizer:
 
     @property
     def cov(self) -> np.ndarray:
-        return self._ekf.P.copy()
+        """The pose's 3x3 covariance (a wrap corner in the state is left out)."""
+        return self._ekf.P[:3, :3].copy()
 
     @property
     def sigma_xy(self) -> float:
@@ -276,7 +359,7 @@ class Localizer:
         )
 
     def nees(self, truth: Sequence[float], dims: str = "xy") -> float:
-        return nees(self.pose, self._ekf.P, truth, dims)
+        return nees(self.pose, self._ekf.P[:3, :3], truth, dims)
 
     def reset(
         self, pose: Sequence[float], cov: np.ndarray | None = None, *, odometry_too: bool = True
@@ -284,6 +367,10 @@ class Localizer:
         """Re-seat the filter (e.g. docked at S); the encoder reference is kept."""
         x = np.array([float(pose[0]), float(pose[1]), om.wrap_angle(float(pose[2]))])
         P = np.diag([1e-4, 1e-4, 4e-4]) if cov is None else np.asarray(cov, dtype=float)
+        if self._corner is not None:  # the corner leaves with what it knows; it re-enters on use
+            xs, Ps = self._ekf.x, self._ekf.P
+            self._corner_store[self._corner] = (xs[3:5].copy(), Ps[3:5, 3:5].copy())
+            self._corner = None
         self._ekf.set_state(x, P)
         if odometry_too:
             self._dr = (x[0], x[1], x[2])
@@ -311,3 +398,20 @@ def bearing_model(x: np.ndarray, last_corner: Point) -> tuple[float, np.ndarray 
         return math.nan, None
     h = om.wrap_angle(math.atan2(dy, dx) - x[2])
     return h, np.array([dy / r2, -dx / r2, -1.0])
+
+
+def _corner_key(p: Point) -> tuple[float, float]:
+    return (round(float(p[0]), CORNER_KEY_DIGITS), round(float(p[1]), CORNER_KEY_DIGITS))
+
+
+def _unit(a: Sequence[float], b: Sequence[float]) -> np.ndarray:
+    """Unit vector from b to a (zero when they coincide)."""
+    dx, dy = float(a[0]) - float(b[0]), float(a[1]) - float(b[1])
+    n = math.hypot(dx, dy)
+    return np.array([dx / n, dy / n]) if n > 1e-12 else np.zeros(2)
+
+
+def _pad(M: np.ndarray, n: int, eye: bool = False) -> np.ndarray:
+    out = np.eye(n) if eye else np.zeros((n, n))
+    out[:3, :3] = M
+    return out

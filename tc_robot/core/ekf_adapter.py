@@ -28,8 +28,7 @@ class EkfAdapter:
     """State x (n,), covariance P (n, n); column vectors stay inside."""
 
     def __init__(self, x0: np.ndarray, P0: np.ndarray) -> None:
-        n = len(x0)
-        self._f = _PropagatedEKF(dim_x=n, dim_z=1)
+        self._f = _PropagatedEKF(dim_x=len(x0), dim_z=1)
         self.set_state(x0, P0)
 
     @property
@@ -41,6 +40,9 @@ class EkfAdapter:
         return self._f.P
 
     def set_state(self, x: np.ndarray, P: np.ndarray) -> None:
+        """Also how the state grows or shrinks (filterpy sizes its identity once, at construction)."""
+        if len(x) != self._f.dim_x:
+            self._f = _PropagatedEKF(dim_x=len(x), dim_z=1)
         self._f.x = np.asarray(x, dtype=float).reshape(-1, 1).copy()
         self._f.P = _symmetric(np.asarray(P, dtype=float))
 
