@@ -233,14 +233,38 @@ def test_a_wrap_corner_off_its_cell_corner_is_estimated_with_the_pose():
     assert math.hypot(fixed.pose[0] - truth2[0], fixed.pose[1] - truth2[1]) > 0.05
 
 
-def test_a_corner_leaves_the_state_on_unwrap_and_returns_with_what_it_learnt():
+def test_a_corner_keeps_what_it_learnt_while_the_cable_holds_it_and_forgets_it_when_let_go():
     loc = Localizer(PROFILE, CAL, (0.0, 0.0))
     loc.on_odometry(enc(0, 0), 0.0)
     loc.on_odometry(enc(4000, 4000), 0.015)  # 2 m out along x
-    pts, _ = loc.track_corners([(0.0, 0.0), (1.0, 0.2)], 0.1)
-    assert loc.corner_estimate is not None and pts[-1] == (1.0, 0.2)
+    a, b = (1.0, 0.2), (1.6, -0.3)
+    pts, _ = loc.track_corners([(0.0, 0.0), a], 0.1)
+    assert loc.corner_estimate is not None and pts[-1] == a
     loc._ekf.x[3] = 1.05  # as if measurements had moved it
+    # The cable wraps a second corner: the first stays in the cable with its estimate...
+    pts, var = loc.track_corners([(0.0, 0.0), a, b], 0.1)
+    assert pts[1] == pytest.approx((1.05, 0.2)) and pts[2] == b and var > 0.0
+    assert len(loc._ekf.x) == 5
+    # ... and is the state's corner again, as it was, when the cable unwraps from the second.
+    pts, _ = loc.track_corners([(0.0, 0.0), a], 0.1)
+    assert pts[-1] == pytest.approx((1.05, 0.2))
+    # Let go of entirely, it is forgotten: the next wrap starts from the cell corner.
     pts, _ = loc.track_corners([(0.0, 0.0)], 0.1)
     assert loc.corner_estimate is None and len(loc._ekf.x) == 3
-    pts, _ = loc.track_corners([(0.0, 0.0), (1.0, 0.2)], 0.1)
-    assert pts[-1] == pytest.approx((1.05, 0.2))
+    pts, _ = loc.track_corners([(0.0, 0.0), a], 0.1)
+    assert pts[-1] == a
+
+
+@pytest.mark.parametrize("really_wrapped", [True, False])
+def test_wrap_nis_tells_a_cable_that_has_reached_its_corner_from_one_that_has_not(really_wrapped):
+    # The model has just wrapped the cell corner (1, 1); the real obstacle is smaller, so the
+    # real cable may still run straight from S. The readings say which.
+    base, corner = (0.0, 0.0), (1.0, 1.0)
+    loc = Localizer(PROFILE, CAL, (1.6, 1.3), theta0=0.0, sigma_xy0=0.005, sigma_theta0=0.01)
+    pts, var = loc.track_corners([base, corner], 0.05)
+    p = (1.6, 1.3)
+    anchor = corner if really_wrapped else base
+    payout = (math.hypot(*corner) if really_wrapped else 0.0) + math.hypot(p[0] - anchor[0], p[1] - anchor[1])
+    bearing = math.atan2(anchor[1] - p[1], anchor[0] - p[0])
+    wrapped, straight = loc.wrap_nis(payout, bearing, pts, var)
+    assert (wrapped < straight) == really_wrapped

@@ -39,11 +39,11 @@ class Calibration:
     wheel_base_m: float | None = None  # None = the profile's
     reel_metres_per_tick: float | None = None  # None = 1 / profile.tether.ticks_per_metre
     bearing_offset_rad: float = 0.0  # added to the reel's raw bearing
-    sigma_payout_m: float = 0.02  # payout measurement noise (1σ) incl. cable sag/stretch
-    sigma_bearing_rad: float = 0.05
+    sigma_payout_m: float = 0.005  # payout measurement noise (1σ) incl. cable sag/stretch
+    sigma_bearing_rad: float = 0.015
     k_dist: float = 2e-4  # var(ds) per metre travelled, m²/m
-    k_rot: float = 2e-3  # var(dθ) per radian turned, rad²/rad
-    k_slip: float = 4e-4  # var(dθ) per metre travelled, rad²/m
+    k_rot: float = 2e-4  # var(dθ) per radian turned, rad²/rad
+    k_slip: float = 1e-4  # var(dθ) per metre travelled, rad²/m
     gate_sigmas: float = 3.0  # Mahalanobis gate, in sigmas (d² > gate² → reject)
     profile: str | None = None  # profile this was fitted for (informative)
     source: str = "<default>"

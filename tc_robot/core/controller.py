@@ -147,6 +147,7 @@ class Controller:
         self._frame_t: float | None = None
         self._fused_at: tuple[float, float, float, float] | None = None
         self._vel = (0.0, 0.0, 0.0)  # from odometry: to bring the pose to a reel reading's time
+        self._bump_held = False  # the bumper has not released since the last bump was handled
         self._off_edge: set[tuple[Cell, int]] = set()  # walls found not to lie on their cell edge
 
     # ------------------------------------------------------------------ inputs
@@ -294,7 +295,21 @@ class Controller:
                 s.phase = "sensing"
                 self._begin_sensing(t)
             return out
-        if self._bumped(f) and s.phase == "moving":
+        if not self._bumped(f):
+            self._bump_held = False
+        elif s.phase == "moving":
+            if self._bump_held:
+                # Still pressed from the bump just handled (the back-off ended in contact): not
+                # news about the way ahead. Reverse straight out of it before going on.
+                out += self._wheels(t, (0, 0), "bump held")
+                x, y, th = self.localizer.pose
+                self.action = None
+                self._path_cells = []
+                s.phase = "backoff"
+                self._after_backoff = "next"
+                self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
+                return out
+            self._bump_held = True
             return out + self._on_bump(t, f)
         if self._stalled(t) and s.phase in ("moving", "backoff", "sensing"):
             # Wheels driven but going nowhere (pinned against something the bumper no longer
@@ -829,14 +844,26 @@ class Controller:
         # The wrap corners are corners of obstacle CELLS; a real obstacle that does not fill its
         # cells holds the cable up to a cell away from there: the localizer estimates the last
         # corner with the pose and charges the earlier ones' uncertainty to the payout.
-        pts, var_p = self.localizer.track_corners(self.cable.corners(), CORNER_SIGMA_M)
+        loc = self.localizer
+        pts, var_p = loc.track_corners(self.cable.corners(), CORNER_SIGMA_M)
+        if not self.config.use_bearing:
+            bearing = None
         # The reel samples between stream frames; the estimate is at the last frame. Move the
         # measurement back to the estimate's time by the motion since (at 0.25 m/s a 15 ms
         # offset is ~4 mm, and a consistent bias of that size bends the heading estimate).
         dz, db = self._measurement_lead(t, pts[-1])
-        res = self.localizer.on_payout(payout - dz, pts, t, extra_var=var_p)
-        if bearing is not None and self.config.use_bearing:
-            self.localizer.on_bearing(wrap_angle(bearing - db), pts[-1], t)
+        zb = None if bearing is None else wrap_angle(bearing - db)
+        via = True
+        if len(pts) > 1:
+            wrapped, straight = loc.wrap_nis(payout - dz, zb, pts, var_p)
+            if straight < wrapped:  # the real cable has not reached (or has left) this corner
+                via = False
+                pts = pts[:-1]
+                dz, db = self._measurement_lead(t, pts[-1])
+                zb = None if bearing is None else wrap_angle(bearing - db)
+        res = loc.on_payout(payout - dz, pts, t, extra_var=var_p, via_corner=via)
+        if zb is not None:
+            loc.on_bearing(zb, pts[-1], t, via_corner=via)
         if not res.accepted and res.reason == "gated":
             h = self.localizer.health
             if h.consecutive_rejected_payout in (10, 100, 1000):

@@ -21,7 +21,8 @@ by |Δc|/r, and fifty readings a second of the same bias pull the heading over. 
 hands in the cable's corners through `track_corners`, the last one joins the state,
 x = (x, y, θ, cx, cy), with the cell corner as its prior: payout and bearing then estimate it
 together with the pose (one landmark of EKF-SLAM). When the cable wraps further the corner leaves the
-state with its estimate and covariance, and comes back with them when the cable unwraps to it.
+state with its estimate and covariance, and comes back with them when the cable unwraps to it;
+a corner the cable lets go of is forgotten.
 """
 
 from __future__ import annotations
@@ -213,6 +214,12 @@ class Localizer:
         key = _corner_key(anchors[-1]) if len(anchors) > 1 else None
         if key != self._corner:
             self._swap_corner(key, anchors[-1], sigma_m)
+        if self._corner_store:
+            # A corner the cable has let go of starts afresh when it wraps again: what it learnt
+            # was fitted partly while the real cable and the model disagreed on the wrap.
+            live = {_corner_key(a) for a in anchors[1:]}
+            for k in [k for k in self._corner_store if k not in live]:
+                del self._corner_store[k]
         pts = [tuple(anchors[0])]
         covs: list[np.ndarray | None] = [None]
         for a in anchors[1:-1]:
@@ -257,20 +264,25 @@ class Localizer:
 
     # --- measurements -------------------------------------------------------------------------
     def on_payout(
-        self, payout_m: float, corners: Sequence[Point], t: float, extra_var: float = 0.0
+        self,
+        payout_m: float,
+        corners: Sequence[Point],
+        t: float,
+        extra_var: float = 0.0,
+        via_corner: bool = True,
     ) -> UpdateResult:
-        """extra_var: variance added to R for what the model does not know (corner positions)."""
+        """extra_var: variance added to R for what the model does not know (corner positions).
+
+        via_corner: with a wrap corner in the state, `corners` ends with it (the default) or
+        leaves it off (the cable taken as not wrapped there yet: see `wrap_nis`).
+        """
         self.t_last = t
         if not self.use_payout:
             return UpdateResult("payout", False, math.nan, math.nan, math.nan, "disabled")
-        hx, H = payout_model(self._ekf.x, corners)
-        if H is None:
+        terms = self._payout_terms(corners, extra_var, via_corner)
+        if terms is None:
             return UpdateResult("payout", False, math.nan, math.nan, math.nan, "degenerate")
-        if self._corner is not None:
-            # ∂z/∂c = u(c - c_prev) - u(p - c): the corner in the state is corners[-1].
-            H = np.concatenate([H, _unit(corners[-1], corners[-2]) - H[:2]])
-        R = self._R_payout if extra_var <= 0.0 else self._R_payout + extra_var
-        res = self._update("payout", payout_m, hx, H, R, wrap=False)
+        res = self._update("payout", payout_m, *terms, wrap=False)
         if res.accepted:
             self._consecutive_rejected_payout = 0
         elif res.reason == "gated":
@@ -278,18 +290,75 @@ class Localizer:
         return res
 
     def on_bearing(
-        self, bearing_rad: float, last_corner: Point, t: float, extra_var: float = 0.0
+        self,
+        bearing_rad: float,
+        last_corner: Point,
+        t: float,
+        extra_var: float = 0.0,
+        via_corner: bool = True,
     ) -> UpdateResult:
         self.t_last = t
         if not self.use_bearing:
             return UpdateResult("bearing", False, math.nan, math.nan, math.nan, "disabled")
+        terms = self._bearing_terms(last_corner, extra_var, via_corner)
+        if terms is None:
+            return UpdateResult("bearing", False, math.nan, math.nan, math.nan, "degenerate")
+        return self._update("bearing", bearing_rad, *terms, wrap=True)
+
+    def wrap_nis(
+        self, payout_m: float, bearing_rad: float | None, corners: Sequence[Point], extra_var: float
+    ) -> tuple[float, float]:
+        """Normalised innovations of the readings with the cable wrapped at the state's corner
+        (`corners` as tracked) and with it still straight from the corner before.
+
+        The model wraps over obstacle cells, the real cable over the smaller real obstacle: it
+        wraps later and lets go earlier. While they disagree no fixed corner explains the
+        readings, and fitting one anyway turns the heading; the caller fuses the better model.
+        """
+        out = []
+        for via, pts in ((True, corners), (False, corners[:-1])):
+            total = 0.0
+            for kind, z, terms in (
+                ("payout", payout_m, self._payout_terms(pts, extra_var, via) if self.use_payout else None),
+                (
+                    "bearing",
+                    bearing_rad,
+                    self._bearing_terms(pts[-1], 0.0, via)
+                    if self.use_bearing and bearing_rad is not None
+                    else None,
+                ),
+            ):
+                if terms is None or z is None:
+                    continue
+                hx, H, R = terms
+                y = om.wrap_angle(z - hx) if kind == "bearing" else z - hx
+                total += y * y / (float(H @ self._ekf.P @ H) + R[0, 0])
+            out.append(total)
+        return out[0], out[1]
+
+    def _payout_terms(
+        self, corners: Sequence[Point], extra_var: float, via_corner: bool
+    ) -> tuple[float, np.ndarray, np.ndarray] | None:
+        hx, H = payout_model(self._ekf.x, corners)
+        if H is None:
+            return None
+        if self._corner is not None:
+            # ∂z/∂c = u(c - c_prev) - u(p - c) when the corner in the state is corners[-1].
+            Hc = _unit(corners[-1], corners[-2]) - H[:2] if via_corner else np.zeros(2)
+            H = np.concatenate([H, Hc])
+        R = self._R_payout if extra_var <= 0.0 else self._R_payout + extra_var
+        return hx, H, R
+
+    def _bearing_terms(
+        self, last_corner: Point, extra_var: float, via_corner: bool
+    ) -> tuple[float, np.ndarray, np.ndarray] | None:
         hx, H = bearing_model(self._ekf.x, last_corner)
         if H is None:
-            return UpdateResult("bearing", False, math.nan, math.nan, math.nan, "degenerate")
-        if self._corner is not None:
-            H = np.concatenate([H, -H[:2]])  # the angle to c moves opposite to p
+            return None
+        if self._corner is not None:  # the angle to c moves opposite to p
+            H = np.concatenate([H, -H[:2] if via_corner else np.zeros(2)])
         R = self._R_bearing if extra_var <= 0.0 else self._R_bearing + extra_var
-        return self._update("bearing", bearing_rad, hx, H, R, wrap=True)
+        return hx, H, R
 
     def on_wall(self, normal: Point, offset: float, sigma: float, t: float) -> UpdateResult:
         """The robot's centre lies on the line n·p = offset (a wall seen or touched at a known place).
