@@ -210,3 +210,34 @@ def test_a_stall_is_put_on_the_one_known_wall_the_body_can_be_touching():
     # In the middle of the cell nothing known explains a stall.
     ctl.localizer.reset((x0, y0, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
     assert ctl._touching_wall((1, 0)) is None
+
+
+def _wall_ctl(pose_dy: float) -> Controller:
+    ctl = make_controller()
+    ctl.cell = (0, 0)
+    ctl.planner.grid.set_state((0, -1), OBSTACLE)
+    x0, y0 = ctl.base
+    ctl.localizer.reset((x0, y0 + pose_dy, 0.0), np.diag([1e-4, 1e-4, 1e-4]))
+    return ctl
+
+
+def test_a_wall_on_its_cell_edge_fixes_the_position_absolutely():
+    ctl = _wall_ctl(0.0)
+    half = ctl.D / 2
+    ctl._wall_fix(0.0, 3, half, 0.01, "light")  # seen on the edge: the wall is the edge
+    ctl.localizer.reset((ctl.base[0], ctl.base[1] + 0.02, 0.0), np.diag([1e-4, 1e-4, 1e-4]))
+    ctl._wall_fix(0.1, 3, half, 0.01, "light")  # the estimate drifted 2 cm: pulled back
+    assert abs(ctl.localizer.pose[1] - ctl.base[1]) < 0.012
+
+
+def test_a_wall_off_its_cell_edge_is_remembered_where_seen_and_fixes_relative_to_that():
+    ctl = _wall_ctl(0.0)
+    seen = ctl.D / 2 + 0.05  # furniture 5 cm inside the neighbour cell
+    ctl._wall_fix(0.0, 3, seen, 0.01, "light")
+    assert ctl.localizer.pose[1] == pytest.approx(ctl.base[1])  # first sighting: no fix
+    # The estimate drifts 2 cm while the robot stands: the same reading pulls it back, not
+    # onto the cell edge 5 cm away.
+    ctl.localizer.reset((ctl.base[0], ctl.base[1] + 0.02, 0.0), np.diag([1e-4, 1e-4, 1e-4]))
+    ctl._wall_fix(0.1, 3, seen, 0.01, "light")
+    # (By the EKF's weights: the remembered place carries the first sighting's uncertainty.)
+    assert 0.0 < ctl.localizer.pose[1] - ctl.base[1] < 0.018

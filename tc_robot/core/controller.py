@@ -47,7 +47,9 @@ UNCERTAIN_WAIT_S = 3.0  # standing still this long for the estimate to place the
 LIGHT_FIX_SIGMA_M = 0.015  # a wall's place from a light-bumper reading (signal model, floor)
 BUMP_FIX_SIGMA_M = 0.01  # the body touching a wall: centre one radius from it
 WALL_FIX_MAX_M = 0.08  # a wall fix that would move the estimate further than this is refused
-WALL_SURE_SIGMA_M = 0.008  # ... and, refused while the estimate was this sure, the wall is off its edge
+DRIVE_FIX_EVERY_M = 0.03  # driving along a known wall, a light-bumper fix this often ...
+DRIVE_FIX_END_M = 0.04  # ... from a ray meeting the wall's cell face this far from its ends
+WALL_EDGE_TOL_M = 0.01  # a first sighting this close to the cell edge puts the wall on the edge
 STALL_S = 1.5  # wheels driven this long without odometry motion: blocked
 STUCK_BUMPS = 8  # bumps without reaching another cell: abandon coverage, go home
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
@@ -148,7 +150,9 @@ class Controller:
         self._fused_at: tuple[float, float, float, float] | None = None
         self._vel = (0.0, 0.0, 0.0)  # from odometry: to bring the pose to a reel reading's time
         self._bump_held = False  # the bumper has not released since the last bump was handled
-        self._off_edge: set[tuple[Cell, int]] = set()  # walls found not to lie on their cell edge
+        self._drive_fix_at: Point | None = None  # odometry position of the last drive-by wall fix
+        # Where each wall face met so far lies along its normal, with its variance (0: on its edge).
+        self._walls: dict[tuple[Cell, int], tuple[float, float]] = {}
 
     # ------------------------------------------------------------------ inputs
     def start(self, t: float) -> list[bytes]:
@@ -328,8 +332,47 @@ class Controller:
         if s.phase == "sensing":
             out += self._sense_step(f, t)
         elif s.phase in ("moving", "backoff"):
+            if s.phase == "moving":
+                self._drive_wall_fixes(f, t)
             out += self._move_step(t)
         return out
+
+    def _drive_wall_fixes(self, f: SensorFrame, t: float) -> None:
+        """While driving along a known wall, the side light bumpers fix the position across it.
+
+        The motion's cross-track control holds the estimate on the line between cell centres;
+        only a wall reading keeps the body itself off a wall 2-3 cm away. Every few centimetres
+        of travel, a sensor looking nearly square at a known obstacle neighbour gives a fix.
+        """
+        geom = self.sensors
+        sig = f.light_bump_signals
+        if geom is None or sig is None:
+            return
+        od = self.localizer.odometry_only_pose
+        last = self._drive_fix_at
+        if last is not None and math.hypot(od[0] - last[0], od[1] - last[1]) < DRIVE_FIX_EVERY_M:
+            return
+        self._drive_fix_at = (od[0], od[1])
+        x, y, th = self.localizer.pose
+        nxt = self._path_cells[0] if self._path_cells else None
+        g = self.planner.grid
+        for k, (dx, dy) in enumerate(NEIGHBOURS):
+            c = (self.cell[0] + dx, self.cell[1] + dy)
+            if c == nxt or g.state(c) != OBSTACLE:
+                continue
+            cx, cy = self._centre(c)
+            for sn in sensors_for(geom, th, k * math.pi / 2):
+                hit = geom.bumper_radius_m + geom.gap(sig[sn.packet - 46])
+                a = th + sn.angle_rad
+                cos = math.cos(a - k * math.pi / 2)
+                if not (hit < geom.range_m + geom.bumper_radius_m and cos > 0.9):
+                    continue
+                # Only a ray that meets the face of that cell (not past its end, where it may
+                # see another obstacle's side) says where that face is.
+                hx, hy = x + hit * math.cos(a), y + hit * math.sin(a)
+                along = abs(hy - cy) if dx else abs(hx - cx)
+                if along < self.D / 2 - DRIVE_FIX_END_M:
+                    self._wall_fix(t, k, hit * cos, LIGHT_FIX_SIGMA_M, "light")
 
     def _check_mode(self, f: SensorFrame, t: float) -> list[bytes]:
         s = self.state
@@ -893,35 +936,46 @@ class Controller:
     def _wall_fix(self, t: float, k: int, distance: float, sigma: float, source: str) -> None:
         """A wall seen or touched in neighbour direction k of our cell, `distance` from the centre.
 
-        Cell worlds put walls on cell edges: the face between our cell and the obstacle cell is
-        a line at a known place, so the reading fixes our position across it. Where the obstacle
-        does not reach its cell edge the reading disagrees by more than the gate and is refused.
+        The first sighting decides where this wall is. In cell worlds walls lie on cell edges: a
+        sighting that agrees with the edge (within its uncertainty) makes the edge the wall's
+        place, a known line that fixes the position across it absolutely. Furniture off the grid
+        is remembered where it was seen, with the uncertainty of that sighting, and later
+        readings fix the position relative to it: that keeps the body clear of what it has met.
         """
         x, y, _ = self.localizer.pose
         P = self.localizer.cov
         if self.tracker.certain_cell(x, y, P) != self.cell:
             return
-        wall = (self.cell, k)
-        if wall in self._off_edge:
-            return
         dx, dy = NEIGHBOURS[k]
-        cx, cy = self._centre(self.cell)
-        edge = (cx + dx * self.D / 2) if dx else (cy + dy * self.D / 2)
-        offset = edge - distance if (dx > 0 or dy > 0) else -(edge + distance)
-        # The gate scales with the covariance; a face a few centimetres inside its cell (furniture
-        # off the grid) must be refused however wide the covariance is. Seen off the edge while
-        # the estimate is sure across it, the wall is never used again.
-        innovation = offset - (dx * x + dy * y)
-        if abs(innovation) > WALL_FIX_MAX_M:
-            if math.sqrt(max(P[0, 0] if dx else P[1, 1], 0.0)) < WALL_SURE_SIGMA_M:
-                self._off_edge.add(wall)
+        n_p = dx * x + dy * y  # the centre's coordinate along the wall normal
+        seen = n_p + distance  # where this reading puts the face
+        var_seen = (P[0, 0] if dx else P[1, 1]) + sigma * sigma
+        wall = (self.cell, k)
+        place = self._walls.get(wall)
+        if place is None:
+            cx, cy = self._centre(self.cell)
+            edge = dx * (cx + dx * self.D / 2) if dx else dy * (cy + dy * self.D / 2)
+            if abs(seen - edge) <= min(WALL_FIX_MAX_M, max(3.0 * math.sqrt(var_seen), WALL_EDGE_TOL_M)):
+                place = (edge, 0.0)
+            else:
+                self._walls[wall] = (seen, var_seen)
+                self._emit(
+                    t,
+                    "/ekf/wall",
+                    {"source": source, "dir": k, "accepted": False, "innovation": edge - seen, "nis": None},
+                )
+                return
+            self._walls[wall] = place
+        face, var_face = place
+        offset = face - distance
+        if abs(offset - n_p) > WALL_FIX_MAX_M:  # however wide the covariance: not this wall
             self._emit(
                 t,
                 "/ekf/wall",
-                {"source": source, "dir": k, "accepted": False, "innovation": innovation, "nis": None},
+                {"source": source, "dir": k, "accepted": False, "innovation": offset - n_p, "nis": None},
             )
             return
-        res = self.localizer.on_wall((float(dx), float(dy)), offset, sigma, t)
+        res = self.localizer.on_wall((float(dx), float(dy)), offset, math.sqrt(sigma * sigma + var_face), t)
         self._emit(
             t,
             "/ekf/wall",
