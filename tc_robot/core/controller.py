@@ -39,6 +39,7 @@ Point = tuple[float, float]
 Record = tuple[str, float, dict[str, Any]]
 
 OI_MODES = ("off", "passive", "safe", "full")
+_KEYS = {i: str(i) for i in range(256)}  # packet id -> JSON key, built once (every frame uses it)
 SETTLE_FRAMES = 3  # frames to wait after stopping before reading the light bumper
 READ_FRAMES = 3  # frames averaged per look
 BACKOFF_M = 0.04
@@ -275,7 +276,7 @@ class Controller:
         s.frames += 1
         s.last_frame_t = t
         self._emit(
-            t, "/oi/sensors", {"offset": f.offset, "packets": {str(k): v for k, v in f.values.items()}}
+            t, "/oi/sensors", {"offset": f.offset, "packets": {_KEYS[k]: v for k, v in f.values.items()}}
         )
         dr0 = self.localizer.odometry_only_pose
         self.localizer.on_odometry(f.values, t)
