@@ -264,3 +264,42 @@ def test_create1_ir_none_and_no_reset(world):
     out, _ = sim.advance(0.1)
     assert out == bytes((255,))  # Create 1: 255 = no IR byte; Reset is not a Create 1 opcode
     assert sim.oi.stats.unknown == 1
+
+
+@pytest.mark.parametrize(
+    "ids",
+    [
+        None,  # the profile's stream
+        (6,),
+        (0, 101),
+        (100,),
+        (7, 7, 46),  # a member twice: read once
+        (0, 9),
+        (19, 20, 27, 28, 29, 30, 31, 46, 47, 48, 49, 50, 51),
+    ],
+)
+def test_stream_frame_is_the_reference_encoding(world, profile, ids):
+    """The generated frame encoder gives encode_stream_frame's bytes, reading values in its order."""
+    from tc_robot.core.oi.stream import encode_stream_frame
+
+    ids = tuple(profile.stream_packets) if ids is None else ids
+    fast, ref = (Simulation(world, profile, seed=3, noise="realistic") for _ in range(2))
+    for sim in (fast, ref):
+        sim.receive_oi(C.start() + C.safe() + C.stream(list(ids)) + C.drive_direct(200, 150), 0.0)
+    t = 0.0
+    for _ in range(150):  # towards a wall: light bumper signals with noise, odometry deltas
+        t += 0.015
+        fast.physics.steps += 1
+        ref.physics.steps += 1
+        ref_frame = encode_stream_frame(ids, ref.oi._values(P.expand(ids)))
+        assert fast.oi.frame() == ref_frame
+        fast.advance(t)
+        ref.advance(t)
+
+
+def test_stream_frame_value_out_of_range_names_the_packet(world, profile):
+    sim = Simulation(world, profile, seed=0, noise="none")
+    sim.receive_oi(C.start() + C.stream([7, 22, 45]), 0.0)
+    sim.physics._getters[22] = lambda: 70000  # more than 2 unsigned bytes hold
+    with pytest.raises(ValueError, match="packet 22"):
+        sim.advance(0.1)

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import random
 
+import numpy as np
 import pytest
 
 from tc_robot.bench.emulator import drive_to, stop
@@ -12,6 +14,8 @@ from tc_robot.core.oi import packets as P
 from tc_robot.core.oi.odometry import encoder_delta
 from tc_robot.core.oi.stream import StreamParser
 from tc_robot.core.profiles import load_profile
+from tc_robot.emulator import physics as PH
+from tc_robot.emulator.noise import NoiseModel
 from tc_robot.emulator.oi_machine import Mode
 from tc_robot.emulator.simulation import Simulation
 from tc_robot.emulator.transport import InMemoryLink
@@ -232,3 +236,100 @@ def test_odometry_drift_over_a_long_run_is_paper_sized(room, profile):
         errors.append(math.dist((odo["x"], odo["y"]), sim.truth[:2]))
         assert odo["path"] > 45
     assert all(0.01 < e < 1.0 for e in errors), errors
+
+
+# ---- the fast paths compute what the plain definitions do ----------------------------------------
+
+
+def _prepared(segs):
+    return [
+        (ax, ay, bx - ax, by - ay, min(ax, bx), max(ax, bx), min(ay, by), max(ay, by))
+        for ax, ay, bx, by in segs
+    ]
+
+
+def _random_case(rng):
+    segs = []
+    for _ in range(rng.randint(1, 5)):
+        kind = rng.random()
+        if kind < 0.2:
+            x0 = rng.uniform(-1, 1)
+            segs.append((x0, rng.uniform(-1, 1), x0, rng.uniform(-1, 1)))
+        elif kind < 0.4:
+            y0 = rng.uniform(-1, 1)
+            segs.append((rng.uniform(-1, 1), y0, rng.uniform(-1, 1), y0))
+        else:
+            segs.append(tuple(rng.uniform(-1, 1) for _ in range(4)))
+    x, y = rng.uniform(-0.5, 0.5), rng.uniform(-0.5, 0.5)
+    where = rng.random()
+    s0 = rng.choice(segs)
+    if where < 0.1:  # on an end of a segment
+        x, y = s0[0], s0[1]
+    elif where < 0.2:  # on a segment
+        f = rng.random()
+        x, y = s0[0] + f * (s0[2] - s0[0]), s0[1] + f * (s0[3] - s0[1])
+    elif where < 0.3:  # on the line through a segment, beyond its end
+        f = rng.uniform(1, 2)
+        x, y = s0[0] + f * (s0[2] - s0[0]), s0[1] + f * (s0[3] - s0[1])
+    theta = rng.uniform(-4, 4)
+    if rng.random() < 0.25:  # one ray aimed exactly at an end
+        end = rng.choice(((s0[0], s0[1]), (s0[2], s0[3])))
+        theta = math.atan2(end[1] - y, end[0] - x) - rng.choice(PH.RAY_ANGLES)
+    return segs, x, y, theta, rng.choice((0.3945, 0.8, 3.0))
+
+
+def test_ray_fan_gives_what_ray_hit_gives():
+    rng = random.Random(7)
+    fan = PH.RayFan(PH.RAY_ANGLES)
+    for _ in range(20000):
+        segs, x, y, theta, max_range = _random_case(rng)
+        got = fan.cast(x, y, theta, _prepared(segs), max_range)
+        for g, a in zip(got, PH.RAY_ANGLES, strict=True):
+            want = PH.ray_hit(x, y, theta + a, segs, max_range)
+            if g != want:
+                # The one difference: with the point (to rounding) on the line through a segment
+                # and a ray along it, ray_hit can report a hit on that segment nearer than the
+                # segment is; RayFan does not. Without such segments the two agree.
+                real = [
+                    sg
+                    for sg in segs
+                    if PH.ray_hit(x, y, theta + a, [sg], math.inf)
+                    >= PH.nearest_on_segments(x, y, [sg])[0] - 1e-9
+                ]
+                assert len(real) < len(segs), (segs, x, y, theta, max_range)
+                assert g == PH.ray_hit(x, y, theta + a, real, max_range)
+
+
+def test_sensor_geometry_matches_brute_force_over_every_wall(profile):
+    world = load_world("cluttered")
+    sim = Simulation(world, profile, seed=0, noise="none")
+    ph = sim.physics
+    segs = PH.SegmentIndex(world.walls()).segments
+    rng = random.Random(3)
+    r = ph.radius
+    free = [
+        (x, y) for x, y in (world.cell_center(c) for c in zip(*np.nonzero(world.free_cells()), strict=True))
+    ]
+    for _ in range(300):
+        x, y = rng.choice(free)
+        theta = rng.uniform(-math.pi, math.pi)
+        for _ in range(8):  # small moves: the near-wall lookup is reused within its slack
+            x += rng.uniform(-0.008, 0.008)
+            y += rng.uniform(-0.008, 0.008)
+            theta += rng.uniform(-0.1, 0.1)
+            ph.x, ph.y, ph.theta = x, y, theta
+            ph.steps += 1
+            want = tuple(PH.ray_hit(x, y, theta + a, segs, r + PH.LIGHT_RANGE_M) - r for a in PH.RAY_ANGLES)
+            assert ph.gaps() == want
+            d = min(PH.nearest_on_segments(x, y, segs)[0], ph.search_m)
+            assert min(PH.nearest_on_segments(x, y, ph._near())[0], ph.search_m) == d
+
+
+def test_analog_many_draws_as_analog_does():
+    values = [0.0, 12.5, 4100.0, -3.0, 0.0, 800.2, 2.0]
+    for mode in ("none", "realistic"):
+        a, b = NoiseModel.make(mode, 5), NoiseModel.make(mode, 5)
+        for _ in range(700):  # across refills of the block of normals
+            assert a.analog_many(values) == [b.analog(v) for v in values]
+            assert a.analog_many(values, 1023) == [b.analog(v, 1023) for v in values]
+        assert a.analog(100.0) == b.analog(100.0)

@@ -269,3 +269,45 @@ def test_crossing_the_true_cable_after_wrapping_a_box(tmp_path):
             assert cable.points()[1:-1] == [(3.0, 2.0), (3.0, 4.0), (1.0, 4.0)]
             assert ref.cable_crossings == 0
     assert ref.cable_crossings == 1
+
+
+# ---------------------------------------------------------------- swept footprint raster
+
+
+def _sweep_reference(ref: Referee, a, b) -> None:
+    """The footprint raster as first written (meshgrid and clip): _sweep must mark the same."""
+    h = ref._pitch
+    ox, oy = ref.world.origin
+    r = ref.diameter / 2
+    nx, ny = ref._swept.shape
+    i0 = max(0, math.floor((min(a[0], b[0]) - r - ox) / h))
+    i1 = min(nx, math.ceil((max(a[0], b[0]) + r - ox) / h) + 1)
+    j0 = max(0, math.floor((min(a[1], b[1]) - r - oy) / h))
+    j1 = min(ny, math.ceil((max(a[1], b[1]) + r - oy) / h) + 1)
+    if i0 >= i1 or j0 >= j1:
+        return
+    xs = ox + (np.arange(i0, i1) + 0.5) * h
+    ys = oy + (np.arange(j0, j1) + 0.5) * h
+    px, py = np.meshgrid(xs, ys, indexing="ij")
+    vx, vy = b[0] - a[0], b[1] - a[1]
+    vv = vx * vx + vy * vy
+    s = np.clip(((px - a[0]) * vx + (py - a[1]) * vy) / vv, 0.0, 1.0) if vv > 0 else 0.0
+    dx, dy = px - (a[0] + s * vx), py - (a[1] + s * vy)
+    ref._swept[i0:i1, j0:j1] |= dx * dx + dy * dy < r * r
+
+
+def test_sweep_marks_what_the_plain_raster_marks():
+    world = load_world("paper-fig6")
+    fast, plain = Referee(world, 0.289), Referee(world, 0.289)
+    rng = np.random.default_rng(2)
+    p = np.array(world.base)
+    for _ in range(3000):
+        step = rng.choice([0.0, 0.02, 0.3, 2.0])
+        q = np.clip(p + rng.normal(0.0, 1.0, 2) * step, -0.5, 7.5)
+        a, b = (float(p[0]), float(p[1])), (float(q[0]), float(q[1]))
+        fast._sweep(a, b)
+        _sweep_reference(plain, a, b)
+        p = q if rng.random() < 0.9 else np.array(world.base)
+    fast._flush_sweeps()  # the fast raster marks in batches
+    assert fast._swept.any()
+    assert np.array_equal(fast._swept, plain._swept)

@@ -65,15 +65,37 @@ class NoiseModel:
         r = right_m * self.scale_right
         l_ = left_m * self.scale_left
         if self.slip_m_per_sqrt_m and (right_m or left_m):
-            sr, sl = self._normal(), self._normal()
+            normals = self._normals
+            if len(normals) >= 2:
+                sr, sl = normals.pop(), normals.pop()  # what two _normal() calls return
+            else:
+                sr, sl = self._normal(), self._normal()
             r += sr * self.slip_m_per_sqrt_m * math.sqrt(abs(right_m))
             l_ += sl * self.slip_m_per_sqrt_m * math.sqrt(abs(left_m))
         return r, l_
 
     def analog(self, value: float, hi: int = 4095) -> int:
         if self.enabled and self.analog_sigma and value > 0:
-            value += self._normal() * self.analog_sigma
-        return int(min(hi, max(0, round(value))))
+            normals = self._normals
+            value += (normals.pop() if normals else self._normal()) * self.analog_sigma
+        v = round(value)  # an int, clamped to 0..hi
+        return 0 if v < 0 else hi if v > hi else v
+
+    def analog_many(self, values, hi: int = 4095) -> list[int]:
+        """[analog(v, hi) for v in values] (a sequence): the same draws in the same order, in one call."""
+        if not (self.enabled and self.analog_sigma):
+            return [0 if v < 0 else hi if v > hi else v for v in map(round, values)]
+        if not any(values):
+            return [0] * len(values)  # no signal: no noise, all 0
+        sigma, out = self.analog_sigma, []
+        for value in values:
+            if value > 0:
+                normals = self._normals
+                v = round(value + (normals.pop() if normals else self._normal()) * sigma)
+                out.append(0 if v < 0 else hi if v > hi else v)
+            else:
+                out.append(0)  # no signal, no noise: rounds and clamps to 0
+        return out
 
     def reel(self, length_m: float) -> float:
         if not self.enabled:

@@ -15,6 +15,7 @@ only wakes on a BRC pulse (`wake()`).
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass
 from enum import IntEnum
@@ -38,6 +39,9 @@ TO_PASSIVE = frozenset({133, 134, 135, 136, 143})
 # Reading sensors does not count as activity for the Passive sleep timer (see open-interface.md 2.5).
 NOT_ACTIVITY = frozenset({142, 149})
 
+# Packets the firmware answers from its own state (see _getter), not from the sensors.
+OWN_PACKETS = frozenset({19, 20, 35, 36, 37, 38, 39, 40, 41, 42, 43, 44})
+
 # Reset timing observed on real robots (YARC): ~1 s bootloader, ~3 s banner, ~4 s version.
 RESET_BANNER = (
     (1.0, b"bl-start\r\n"),
@@ -57,6 +61,11 @@ class Mode(IntEnum):
     PASSIVE = P.MODE_PASSIVE
     SAFE = P.MODE_SAFE
     FULL = P.MODE_FULL
+
+
+# Plain names for the hot paths (an Enum attribute lookup costs several times a global's).
+_PASSIVE = Mode.PASSIVE
+_DRIVING = (Mode.SAFE, Mode.FULL)
 
 
 class SensorSource(Protocol):
@@ -214,6 +223,7 @@ class CreateOI:
         self.opcodes: frozenset[int] = frozenset(profile.opcodes)
         self.packet_ids: frozenset[int] = P.V3_IDS if self.protocol == "v3" else P.V2_IDS
         self.wheel_base_mm = profile.wheel_base_m * 1000.0
+        self._mm_per_count = profile.metres_per_count * 1000.0
         self.mode = mode
         self.baud = int(profile.baud)
         self.stats = OIStats()
@@ -231,6 +241,7 @@ class CreateOI:
         self._enc_left = 0.0  # cumulative counts (float: whole counts are reported)
         self._enc_right = 0.0
         self._plans: dict[tuple[int, ...], list[tuple[int, Callable[[], int]]]] = {}
+        self._frame_encoders: dict[tuple[int, ...], Callable[[], bytes]] = {}
         self.songs: dict[int, bytes] = {}
         self.song_playing_until = -math.inf
         self.last_song = 0
@@ -240,17 +251,21 @@ class CreateOI:
     # ---- inputs from the physics ---------------------------------------------------------------
     def on_wheel_travel(self, right_mm: float, left_mm: float) -> None:
         """Wheel surface travel measured by the motors' encoders during one physics step."""
-        mpc = self.profile.metres_per_count * 1000.0
-        if self.quirks.encoder_direction_from_command:
+        mpc = self._mm_per_count
+        q = self.quirks
+        if q.encoder_direction_from_command:
             right_mm = math.copysign(abs(right_mm), self.drive.right or 1.0)
             left_mm = math.copysign(abs(left_mm), self.drive.left or 1.0)
-        r0, l0 = math.floor(self._enc_right), math.floor(self._enc_left)
-        self._enc_right += right_mm / mpc
-        self._enc_left += left_mm / mpc
+        floor = math.floor
+        er, el = self._enc_right, self._enc_left
+        r0, l0 = floor(er), floor(el)
+        er += right_mm / mpc
+        el += left_mm / mpc
+        self._enc_right, self._enc_left = er, el
         # Distance and angle are computed by the firmware from whole encoder counts.
-        dr = (math.floor(self._enc_right) - r0) * mpc
-        dl = (math.floor(self._enc_left) - l0) * mpc
-        self._dist_mm += dr if self.quirks.distance_bug else (dr + dl) / 2.0
+        dr = (floor(er) - r0) * mpc
+        dl = (floor(el) - l0) * mpc
+        self._dist_mm += dr if q.distance_bug else (dr + dl) / 2.0
         self._angle_deg += math.degrees((dr - dl) / self.wheel_base_mm)
 
     @property
@@ -282,7 +297,7 @@ class CreateOI:
     @property
     def wheel_targets(self) -> tuple[float, float]:
         """(right, left) mm/s the speed controllers aim for; zero unless Safe or Full."""
-        if self.mode in (Mode.SAFE, Mode.FULL) and not self.asleep:
+        if self.mode in _DRIVING and not self.asleep:
             return self.drive.right, self.drive.left
         return 0.0, 0.0
 
@@ -457,6 +472,16 @@ class CreateOI:
             return
         self._stream = _Stream(tuple(ids), True, t + STREAM_PERIOD, P.expand(ids))
 
+    def next_output_time(self, now: float) -> float:
+        """`now` when output is pending, else next_due() (inlined: the simulation asks for it
+        before every output event)."""
+        if self._out:
+            return now
+        due = self._stream.next_t if self._stream.running and not self.asleep else math.inf
+        if self._reset_banner:
+            due = min(due, self._reset_banner[0][0])
+        return due
+
     def next_due(self) -> float:
         """Time of the next output this machine will produce on its own (inf if none)."""
         due = self._stream.next_t if self._stream.running and not self.asleep else math.inf
@@ -466,41 +491,105 @@ class CreateOI:
 
     def poll(self, t: float) -> bytes:
         """Robot output due by time t: pending replies, stream frames, boot banner lines."""
-        self._check_sleep(t)
+        if self.mode == _PASSIVE:
+            self._check_sleep(t)
         while self._reset_banner and self._reset_banner[0][0] <= t:
             self._out += self._reset_banner.pop(0)[1]
         s = self._stream
-        if s.running and not self.asleep and s.next_t <= t:
+        frame = b""
+        if s.running and s.next_t <= t and not self.asleep:
             # One frame per poll even if several slots passed: the caller polls every physics step;
             # a late caller gets the current values once rather than stale duplicates.
             frame = self.frame()
-            self._out += frame
             self.stats.frames += 1
             if len(frame) * 10 > self.baud * STREAM_PERIOD:
                 self.stats.overrun_frames += 1
             s.next_t += STREAM_PERIOD
             if s.next_t <= t:  # the caller skipped slots: keep the 15 ms grid
                 s.next_t += math.ceil((t - s.next_t) / STREAM_PERIOD + 1e-9) * STREAM_PERIOD
-        out = bytes(self._out)
-        self._out.clear()
+        elif not self._out:
+            return b""  # nothing due (the common case between frames)
+        if self._out:
+            out = bytes(self._out + frame)
+            self._out.clear()
+        else:
+            out = frame
         self.stats.bytes_out += len(out)
         return out
 
     def frame(self) -> bytes:
         s = self._stream
-        return encode_stream_frame(s.ids, self._values(s.members))
+        enc = self._frame_encoders.get(s.ids)
+        if enc is None:
+            enc = self._frame_encoders[s.ids] = self._frame_encoder(s.ids)
+        return enc()
+
+    def _frame_encoder(self, ids: tuple[int, ...]) -> Callable[[], bytes]:
+        """A function encoding one stream frame of `ids` from the current values.
+
+        Same bytes as core.oi.stream.encode_stream_frame(ids, self._values(members)), the values
+        read in the same order, but as one generated function: the getters' results go straight
+        into one precompiled struct.pack with the id bytes as constants. The emulator builds a
+        frame every 15 ms of emulated time; this is most of that cost apart from the sensors.
+        """
+        members = P.expand(ids)
+        fmt = ">BB"
+        for pid in ids:
+            fmt += "B" + P.struct_format(P.expand((pid,)))[1:]
+        st = struct.Struct(fmt)
+        n = st.size - 2
+        if n > 255 or len(set(members)) != len(members):
+            # encode_stream_frame raises for the first; the second reads a repeated member once.
+            return lambda: encode_stream_frame(ids, self._values(members))
+        env: dict[str, object] = {"pack": st.pack, "error": struct.error, "bad": _bad_frame, "ids": ids}
+        reads, args = [], []
+        plan = self._plan(members)
+        blocks = self._sensor_blocks()
+        i = 0
+        while i < len(plan):
+            run = next((b for b in blocks if tuple(m for m, _ in plan[i : i + len(b)]) == b), None)
+            if run is not None:  # several physics values in one call
+                env[f"b{run[0]}"] = blocks[run]
+                reads.append(f"    {', '.join(f'v{m}' for m in run)}, = b{run[0]}()")
+                i += len(run)
+                continue
+            m, fn = plan[i]
+            env[f"g{m}"] = fn
+            reads.append(f"    v{m} = g{m}()")
+            i += 1
+        for pid in ids:
+            args.append(str(pid))
+            args.extend(f"v{m}" for m in P.expand((pid,)))
+        values = ", ".join(f"{m}: v{m}" for m in members)
+        src = "\n".join(
+            [
+                "def encode():",
+                *reads,
+                "    try:",
+                f"        out = pack({P.STREAM_HEADER}, {n}, {', '.join(args)})",
+                "    except error:",
+                f"        bad(ids, {{{values}}})",
+                "        raise",
+                "    return out + bytes(((-sum(out)) & 0xFF,))",
+            ]
+        )
+        exec(compile(src, f"<stream frame {list(ids)}>", "exec"), env)  # the text is ours, built above
+        return env["encode"]  # type: ignore[return-value]
 
     @property
     def stream_ids(self) -> tuple[int, ...]:
         return self._stream.ids if self._stream.running else ()
 
     def _values(self, members: tuple[int, ...]) -> dict[int, int]:
+        return {m: fn() for m, fn in self._plan(members)}
+
+    def _plan(self, members: tuple[int, ...]) -> list[tuple[int, Callable[[], int]]]:
         plan = self._plans.get(members)
         if plan is None:
             # Resolved once per packet list: a stream frame then costs one call per member.
             plan = [(m, self._getter(m)) for m in dict.fromkeys(members)]
             self._plans[members] = plan
-        return {m: fn() for m, fn in plan}
+        return plan
 
     def _getter(self, pid: int) -> Callable[[], int]:
         q = self.quirks
@@ -518,6 +607,7 @@ class CreateOI:
             43: lambda: _wrap16(math.floor(self._enc_left)),
             44: lambda: _wrap16(math.floor(self._enc_right)),
         }
+        assert own.keys() == OWN_PACKETS
         if pid in own:
             return own[pid]
         make = getattr(self.sensors, "sensor_getter", None)
@@ -526,6 +616,15 @@ class CreateOI:
             raw = fn
             return lambda: raw() or q.ir_none_value
         return fn
+
+    def _sensor_blocks(self) -> dict[tuple[int, ...], Callable[[], list[int]]]:
+        """The physics' multi-packet getters usable as they are (no packet of theirs is answered
+        by this machine or adjusted by a quirk)."""
+        get = getattr(self.sensors, "sensor_blocks", None)
+        if get is None:
+            return {}
+        mine = OWN_PACKETS | ({17} if self.quirks.ir_none_value else set())
+        return {run: fn for run, fn in get().items() if not mine.intersection(run)}
 
     def _value(self, pid: int) -> int:
         return self._getter(pid)()
@@ -537,6 +636,11 @@ class CreateOI:
         rest = 0.0 if self.quirks.truncate_deltas else acc - value / scale if scale else 0.0
         setattr(self, attr, rest)
         return max(-32768, min(32767, value))  # capped, per the spec
+
+
+def _bad_frame(ids: tuple[int, ...], values: dict[int, int]) -> None:
+    """A value did not fit its packet: the reference encoder raises naming the packet."""
+    encode_stream_frame(ids, values)
 
 
 __all__ = ["CreateOI", "Mode", "Quirks", "OIStats", "SensorSource", "drive_to_wheels"]

@@ -19,6 +19,10 @@ AREA_SUBDIV = 16
 # Collision calls closer together than this belong to one contact (callers may call every step).
 COLLISION_DEBOUNCE_S = 0.1
 RETURN_PAYOUT_M = 0.05
+# Footprint capsules are marked in batches of up to this many, over a union box of at most this
+# many raster points (consecutive capsules of a path overlap: the union stays small).
+SWEEP_BATCH = 8
+SWEEP_BOX_POINTS = 2048
 REACH_EPS = 1e-9
 
 
@@ -65,7 +69,14 @@ class Referee:
         k = AREA_SUBDIV
         self._pitch = world.cell_size / k
         self._swept = np.zeros((world.cols * k, world.rows * k), dtype=bool)
+        # Raster point coordinates along each axis (what _sweep slices; same values as computing
+        # ox + (np.arange(i0, i1) + 0.5) * pitch for each call).
+        self._xs = world.origin[0] + (np.arange(self._swept.shape[0]) + 0.5) * self._pitch
+        self._ys = world.origin[1] + (np.arange(self._swept.shape[1]) + 0.5) * self._pitch
         self._acc_fine = np.kron(self.accessible, np.ones((k, k), dtype=bool))
+        self._ii = np.arange(max(self._swept.shape), dtype=float)  # raster indices, for box masks
+        self._pending: list[tuple[float, ...]] = []  # capsules not yet marked (see _sweep)
+        self._pending_box = (0, 0, 0, 0)  # the union of their raster boxes
         self.path_length_m = 0.0
         self.cable_crossings = 0
         self._crossing_prev = False
@@ -145,6 +156,7 @@ class Referee:
             self._sweep(end, end)
         else:
             end = self.pose if self.pose is not None else w.base
+        self._flush_sweeps()
         payout = self.payout_m if payout_m is None else float(payout_m)
         n_acc = int(self.accessible.sum())
         visited = int((self.entered & self.accessible).sum())
@@ -201,7 +213,11 @@ class Referee:
             self.entered[cell] = True
 
     def _sweep(self, a: Point, b: Point) -> None:
-        """Mark raster points within the footprint radius of segment a-b (the swept capsule)."""
+        """Mark raster points within the footprint radius of segment a-b (the swept capsule).
+
+        Capsules are queued and marked a batch at a time (_flush_sweeps): for a capsule of a few
+        hundred raster points numpy's cost per call, not the arithmetic, is what counts.
+        """
         h = self._pitch
         ox, oy = self.world.origin
         r = self.diameter / 2
@@ -212,14 +228,51 @@ class Referee:
         j1 = min(ny, math.ceil((max(a[1], b[1]) + r - oy) / h) + 1)
         if i0 >= i1 or j0 >= j1:
             return
-        xs = ox + (np.arange(i0, i1) + 0.5) * h
-        ys = oy + (np.arange(j0, j1) + 0.5) * h
-        px, py = np.meshgrid(xs, ys, indexing="ij")
-        vx, vy = b[0] - a[0], b[1] - a[1]
+        ax, ay = a
+        vx, vy = b[0] - ax, b[1] - ay
         vv = vx * vx + vy * vy
-        if vv > 0:
-            s = np.clip(((px - a[0]) * vx + (py - a[1]) * vy) / vv, 0.0, 1.0)
+        if not vv > 0:
+            vx = vy = 0.0  # a point: the projection is a itself (s = 0), as for any vv = 0
+            vv = 1.0
+        pend = self._pending
+        if pend:
+            u0, u1, v0, v1 = self._pending_box
+            u0, u1, v0, v1 = min(u0, i0), max(u1, i1), min(v0, j0), max(v1, j1)
+            if (u1 - u0) * (v1 - v0) > SWEEP_BOX_POINTS:  # far apart: mark what is queued first
+                self._flush_sweeps()
+                u0, u1, v0, v1 = i0, i1, j0, j1
         else:
-            s = 0.0
-        dx, dy = px - (a[0] + s * vx), py - (a[1] + s * vy)
-        self._swept[i0:i1, j0:j1] |= dx * dx + dy * dy < r * r
+            u0, u1, v0, v1 = i0, i1, j0, j1
+        self._pending.append((ax, ay, vx, vy, vv, i0, i1, j0, j1))
+        self._pending_box = (u0, u1, v0, v1)
+        if len(self._pending) >= SWEEP_BATCH:
+            self._flush_sweeps()
+
+    def _flush_sweeps(self) -> None:
+        """Mark the queued capsules: each point of each capsule's own box whose distance to its
+        segment is below the radius, with the same arithmetic per point as one capsule at a time
+        (the batch is a leading array axis over the union of the boxes)."""
+        pend = self._pending
+        if not pend:
+            return
+        self._pending = []
+        i0, i1, j0, j1 = self._pending_box
+        patch = self._swept[i0:i1, j0:j1]
+        if patch.all():
+            return  # revisiting: nothing left to mark
+        ax, ay, vx, vy, vv, bi0, bi1, bj0, bj1 = np.array(pend).T[:, :, None, None]  # each (k, 1, 1)
+        xs = self._xs[None, i0:i1, None]
+        ys = self._ys[None, None, j0:j1]
+        s = ((xs - ax) * vx + (ys - ay) * vy) / vv
+        np.maximum(s, 0.0, out=s)
+        np.minimum(s, 1.0, out=s)
+        dx = xs - (ax + s * vx)
+        dy = ys - (ay + s * vy)
+        r = self.diameter / 2
+        hit = dx * dx + dy * dy < r * r
+        if len(pend) > 1:  # keep each capsule to its own box
+            ii = self._ii[None, i0:i1, None]
+            jj = self._ii[None, None, j0:j1]
+            hit &= (ii >= bi0) & (ii < bi1)
+            hit &= (jj >= bj0) & (jj < bj1)
+        patch |= hit.any(axis=0)

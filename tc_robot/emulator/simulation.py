@@ -23,6 +23,7 @@ from tc_robot.emulator.physics import Physics
 from tc_robot.emulator.referee import Referee
 from tc_robot.emulator.tether import Reel, TrueTether
 
+_SAFE = Mode.SAFE
 STEP_S = 0.015  # the robot refreshes its sensors every 15 ms; each stream frame sees one new step
 
 WINDOW_KINDS = ("stall", "unplug", "wheel-drop", "cliff", "charger", "reel-fault")
@@ -181,22 +182,34 @@ class Simulation:
     def advance(self, t: float) -> tuple[bytes, bytes]:
         """Step to t; (robot -> host OI bytes, reel -> host bytes) produced since the last call."""
         if t > self.now:
-            self._run_to(t)
+            if self._tp + self.step_s <= t + 1e-12:
+                self._run_to(t)
+            else:
+                self.now = t  # no physics step before t (what _run_to would do)
         self._emit(self.now)
-        oi, teth = bytes(self._oi_out), bytes(self._tether_out)
-        self._oi_out.clear()
-        self._tether_out.clear()
+        oi = teth = b""
+        if self._oi_out:
+            oi = bytes(self._oi_out)
+            self._oi_out.clear()
+        if self._tether_out:
+            teth = bytes(self._tether_out)
+            self._tether_out.clear()
         return oi, teth
 
     def next_event_time(self) -> float:
         """When the next output is due (a stream frame, a reel line, a banner line, a fault edge)."""
-        if self._oi_out or self._tether_out or self.oi.pending_output:
-            return self.now
-        t = min(self.oi.next_due(), self.reel.next_t)
-        for e in self.faults.edges():
-            if e > self.now:
-                t = min(t, e)
-        return max(t, self.now)
+        now = self.now
+        if self._oi_out or self._tether_out:
+            return now
+        t = self.oi.next_output_time(now)
+        if self.reel.next_t < t:
+            t = self.reel.next_t
+        plan = self.faults
+        if plan.windows or plan.flip_at or plan.drop_at:
+            for e in plan.edges():
+                if e > now:
+                    t = min(t, e)
+        return t if t > now else now
 
     def report(self) -> dict:
         self.true_tether.sync(self.now)
@@ -279,27 +292,42 @@ class Simulation:
         else:
             ph.forward_progress = False
             ph._battery(dt)
-        teth.set_over(t, held)
+        if held or teth.over:  # else set_over has nothing to do
+            teth.set_over(t, held)
         if blocked and not self._blocked:
             teth.sync(t)
             self.referee.on_collision(t)
         self._blocked = blocked
-        if oi.mode == Mode.SAFE:
+        # Safe mode's reflexes, when there is anything to react to (any_cliff reads cliffs() only
+        # when the world has drops, so skipping it otherwise changes nothing).
+        if oi.mode == _SAFE and (
+            ph.injected_drops or ph.fallen or ph.charger or ph.injected_cliff or ph.drops
+        ):
             drop = bool(ph.wheel_drops())
-            if oi.safety_event(t, wheel_drop=drop, cliff=ph.any_cliff(), charger=ph.charger):
+            cliff = ph.any_cliff()
+            # safety_event acts only on one of these (the common case is none: skip the call).
+            if (drop or cliff or ph.charger) and oi.safety_event(
+                t, wheel_drop=drop, cliff=cliff, charger=ph.charger
+            ):
                 ph.brake()
 
     def _emit(self, t: float) -> None:
         out = self.oi.poll(t)
         if out:
             self._oi_out += self._fault_filter(out, t)
-        reel, teth = self.reel, self.true_tether
-        while reel.next_t <= t + 1e-12:
-            self._tether_out += reel.line(reel.next_t, teth.length(), teth.bearing(self.truth), teth.over)
-            reel.next_t += reel.period
+        reel = self.reel
+        if reel.next_t <= t + 1e-12:
+            teth, ph = self.true_tether, self.physics
+            while reel.next_t <= t + 1e-12:
+                length = teth.length()
+                bearing = teth.bearing((ph.x, ph.y, ph.theta), length)
+                self._tether_out += reel.line(reel.next_t, length, bearing, teth.over)
+                reel.next_t += reel.period
 
     def _fault_filter(self, data: bytes, t: float) -> bytes:
         plan, st = self.faults, self.fault_stats
+        if not (plan.windows or plan.flip_at or plan.drop_at or plan.flip_rate > 0 or plan.drop_rate > 0):
+            return data
         if plan.windows:
             if plan.active("unplug", t):
                 st.unplugged_out += len(data)

@@ -62,6 +62,9 @@ class TrueTether:
         self.over = False  # held at L during the last step
         self.stats = TetherStats()
         self._synced_length = self.cable.length()
+        # (p, the cable moved to p, its CableChange) from the last `allows` near L: the next sync,
+        # if it is to p, takes it instead of moving the cable again (the same computation).
+        self._tried: tuple[tuple[float, float], Cable, object] | None = None
 
     def length(self) -> float:
         """Current payout (the robot at `pos`)."""
@@ -74,7 +77,11 @@ class TrueTether:
         """Move the exact cable to the robot, telling the referee (before the move) about the chord."""
         if self.pos == self.at:
             return
-        change = self.cable.move_to(self.pos)
+        tried, self._tried = self._tried, None
+        if tried is not None and tried[0] == self.pos:
+            self.cable, change = tried[1], tried[2]
+        else:
+            change = self.cable.move_to(self.pos)
         if self.referee is not None:
             self.referee.on_motion(t, self.at, self.pos, _Crossed(change.crossed))
         self.at = self.pos
@@ -89,7 +96,11 @@ class TrueTether:
         if bound < self.limit - SAFE_MARGIN_M:
             return True
         self.sync(t)
-        grow = self.cable.length_if(p_to)
+        # Cable.length_if(p_to), keeping the moved copy for the sync that follows if the move is made.
+        p = (float(p_to[0]), float(p_to[1]))
+        moved = self.cable.copy()
+        self._tried = (p, moved, moved.move_to(p))
+        grow = moved.length()
         # At L, a move that does not lengthen the cable (turning back, sliding round) is fine.
         return grow <= self.limit or grow <= self._synced_length
 
@@ -108,9 +119,11 @@ class TrueTether:
             if self.referee is not None:
                 self.referee.on_tether(t, self.length(), held)
 
-    def bearing(self, pose) -> float | None:
-        """Cable direction at the robot relative to its heading (rad, CCW), None near S."""
-        if self.length() < MIN_BEARING_LENGTH_M:
+    def bearing(self, pose, length: float | None = None) -> float | None:
+        """Cable direction at the robot relative to its heading (rad, CCW), None near S.
+
+        `length`: the current length() when the caller has it already."""
+        if (self.length() if length is None else length) < MIN_BEARING_LENGTH_M:
             return None
         ax, ay = self.cable.last_anchor()
         x, y, th = pose

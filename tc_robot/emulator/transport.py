@@ -283,9 +283,17 @@ class InMemoryLink:
 
     def step(self, deadline: float = math.inf) -> tuple[float, bytes, bytes]:
         """Jump to the next output (or the deadline, whichever is first) and return it."""
-        t = min(self.sim.next_event_time(), deadline)
+        t = self.sim.next_event_time()
+        if deadline < t:
+            t = deadline
         if not math.isfinite(t):
             raise ValueError("deadline: nothing is due and no deadline was given")
-        t = max(t, self.clock.now)
-        oi, teth = self.advance(t)
+        clock = self.clock
+        if t < clock.now:
+            t = clock.now
+        clock.advance_to(t)  # self.advance(t), inlined: this runs once per output event
+        oi, teth = self.sim.advance(t)
+        st = self.stats
+        st.from_robot += len(oi)
+        st.from_reel += len(teth)
         return t, oi, teth
