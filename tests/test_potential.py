@@ -166,7 +166,34 @@ def _reference(free, src):
             for i, d in best.items():
                 if d + math.dist(pts[i], t) < out[c, r] and _seg_ok(pts[i], t, free):
                     out[c, r] = d + math.dist(pts[i], t)
-    return out
+    return out, {(int(pts[i][0]), int(pts[i][1])): d for i, d in best.items() if i > 0}
+
+
+def _check_against_reference(free, src):
+    """Cells and convex corners (node_dist) against the exact reference, on the 4-connected
+    component (the reference ignores 4-connectivity); parents consistent with the distances."""
+    f = geodesic_field(free, src, 1.0)
+    ref, vert = _reference(free, src)
+    comp = np.isfinite(f.dist)
+    assert np.all(np.isfinite(ref[comp]))
+    assert np.allclose(f.dist[comp], ref[comp], atol=1e-9)
+    for (x, y), d in zip(f.nodes.tolist(), f.node_dist.tolist(), strict=True):
+        assert d == pytest.approx(vert[(int(x), int(y))], abs=1e-9)
+    _check_parents(f, src, 1.0, (0.0, 0.0))
+    return f
+
+
+def _check_parents(f, src, d, origin):
+    """dist is node_dist[parent] + |node - centre| (or straight from S for parent -1)."""
+    ii, jj = np.nonzero(np.isfinite(f.dist))
+    cx = origin[0] + (ii + 0.5) * d
+    cy = origin[1] + (jj + 0.5) * d
+    k = f.parent[ii, jj]
+    sx, sy = origin[0] + (src[0] + 0.5) * d, origin[1] + (src[1] + 0.5) * d
+    px = np.where(k >= 0, f.nodes[np.maximum(k, 0), 0] if len(f.nodes) else sx, sx)
+    py = np.where(k >= 0, f.nodes[np.maximum(k, 0), 1] if len(f.nodes) else sy, sy)
+    base = np.where(k >= 0, f.node_dist[np.maximum(k, 0)] if len(f.nodes) else 0.0, 0.0)
+    assert np.allclose(f.dist[ii, jj], base + np.hypot(cx - px, cy - py), rtol=1e-12, atol=1e-9)
 
 
 @pytest.mark.parametrize("seed", range(6))
@@ -175,12 +202,76 @@ def test_matches_exact_reference_on_random_grids(seed):
     free = rng.random((6, 5)) > 0.3
     src = (int(rng.integers(6)), int(rng.integers(5)))
     free[src] = True
-    f = geodesic_field(free, src, 1.0)
-    ref = _reference(free, src)
-    # The reference ignores 4-connectivity: compare on the 4-connected component only.
-    comp = np.isfinite(f.dist)
-    assert np.all(np.isfinite(ref[comp]))
-    assert np.allclose(f.dist[comp], ref[comp], atol=1e-9)
+    _check_against_reference(free, src)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_pinches_and_boxes_match_exact_reference(seed):
+    """Diagonal pinches (paths may not slip through) and box corners in line with each other."""
+    rng = np.random.default_rng(100 + seed)
+    free = np.ones((9, 8), dtype=bool)
+    for _ in range(5):
+        x, y = rng.integers(0, 8), rng.integers(0, 7)
+        free[x, y] = free[x + 1, y + 1] = False  # a pinch at (x + 1, y + 1)
+    for _ in range(2):
+        x, y = rng.integers(0, 7), rng.integers(0, 6)
+        free[x : x + 2, y : y + 2] = False
+    src = (int(rng.integers(9)), int(rng.integers(8)))
+    free[src] = True
+    _check_against_reference(free, src)
+
+
+def test_ring_comb_and_grazing_edges_match_exact_reference():
+    # A ring round a block: two ways round (ties on the far side).
+    ring = np.ones((8, 8), dtype=bool)
+    ring[3:5, 2:5] = False
+    f = _check_against_reference(ring, (1, 3))
+    assert f.dist[6, 3] > 5.0 + 1e-3  # behind the block
+    assert f.dist[6, 2] == pytest.approx(f.dist[6, 4])
+    # A comb: teeth open at the top, reached over the spine.
+    comb = np.ones((9, 7), dtype=bool)
+    comb[1::2, :5] = False
+    _check_against_reference(comb, (0, 0))
+    # Walls in line: shortest paths run along their edges from corner to corner.
+    walls = np.ones((9, 7), dtype=bool)
+    walls[2:7, 3] = False
+    walls[4, 0:3] = False
+    walls[6, 4:7] = False
+    _check_against_reference(walls, (0, 3))
+    _check_against_reference(walls, (8, 0))
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_invariants_on_larger_grids(seed):
+    """Where the exact reference is too slow: parents consistent with the distances, S-visible
+    cells straight, distances 1-Lipschitz across free neighbours, and each cell's distance no more
+    than a neighbour's plus the step (the field is a shortest-path field)."""
+    n = (60, 90, 40)[seed]
+    rng = np.random.default_rng(seed)
+    p = _boxes(n, n * n // 40, seed)
+    if seed == 2:  # a maze-like map: long detours, many corners per viewpoint
+        p = np.ones((n, n), dtype=bool)
+        p[1::4, : n - 2] = False
+        p[3::4, 2:] = False
+        p &= rng.random(p.shape) > 0.05
+    src = (n // 2, n // 2)
+    p[src] = True
+    d = 0.34
+    f = geodesic_field(p, src, d, origin=(-1.5, 2.0))
+    _check_parents(f, src, d, (-1.5, 2.0))
+    fin = np.isfinite(f.dist)
+    assert (fin == (bfs_steps(p, src) < np.inf)).all()
+    for a, b in (
+        ((slice(1, None), slice(None)), (slice(None, -1), slice(None))),
+        ((slice(None), slice(1, None)), (slice(None), slice(None, -1))),
+    ):
+        both = fin[a] & fin[b]
+        assert np.all(np.abs(f.dist[a][both] - f.dist[b][both]) <= d + 1e-9)
+    cx, cy = np.meshgrid(np.arange(n) + 0.5, np.arange(n) + 0.5, indexing="ij")
+    straight = f.parent == -1
+    assert np.allclose(
+        f.dist[straight & fin], d * np.hypot(cx - src[0] - 0.5, cy - src[1] - 0.5)[straight & fin]
+    )
 
 
 def _boxes(n, count, seed):
