@@ -107,8 +107,8 @@ class Controller:
         )
         self.planner = make_planner(cfg.planner, self.base, self.D, self.L, margin=cfg.cable_margin_m)
         self.cable = EstimatedCable(self.planner.grid)
-        # k_sigma 0.5: the EKF covariance is several times wider than the error (NEES under its band),
-        # so a 2-sigma box would refuse nearly every cell; see the issue 5 notes.
+        # k_sigma 0.5 was chosen when the covariance was several times wider than the error; the
+        # filter is now near-consistent, so this gate is lenient (a tighter one is untested).
         self.tracker = CellTracker(self.base, self.D, max_sigma=cfg.max_sigma_m, k_sigma=0.5)
         self._uncertain_since: float | None = None
         self.motion = MotionExecutor(
@@ -307,12 +307,9 @@ class Controller:
                 # Still pressed from the bump just handled (the back-off ended in contact): not
                 # news about the way ahead. Reverse straight out of it before going on.
                 out += self._wheels(t, (0, 0), "bump held")
-                x, y, th = self.localizer.pose
                 self.action = None
                 self._path_cells = []
-                s.phase = "backoff"
-                self._after_backoff = "next"
-                self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
+                self._reverse("next")
                 return out
             self._bump_held = True
             return out + self._on_bump(t, f)
@@ -326,10 +323,7 @@ class Controller:
             self.motion.cancel()
             # Stalled while turning to look: back off, then finish the looking (the planner has
             # not been told of this arrival yet); stalled in a back-off: carry on with the plan.
-            self._after_backoff = "sense" if s.phase == "sensing" else "next"
-            s.phase = "backoff"
-            x, y, th = self.localizer.pose
-            self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
+            self._reverse("sense" if s.phase == "sensing" else "next")
         if s.phase == "sensing":
             out += self._sense_step(f, t)
         elif s.phase in ("moving", "backoff"):
@@ -761,9 +755,7 @@ class Controller:
                 self._planner_events(t)
             self.action = None
             self._path_cells = []
-            s.phase = "backoff"
-            self._after_backoff = "sense"
-            self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
+            self._reverse("sense")
             return out
         move = (self.cell, nxt)
         if not grazed:  # a graze of a known wall says nothing about the cell ahead
@@ -789,13 +781,19 @@ class Controller:
         if math.dist((x, y), centre) < BACKOFF_M and front:
             # Bumped at the centre (the obstacle reaches into our cell's edge): still back away a
             # little so the bumper releases, then return.
-            self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
-            self._after_backoff = "return"
+            self._reverse("return")
         else:
             # A front bump backs straight out; a side graze turns towards the centre first, since
             # reversing would drag the bumper along the wall.
             self.motion.follow([centre], reverse_ok=front)
         return out
+
+    def _reverse(self, after: str) -> None:
+        """Back straight out by BACKOFF_M, then `after` ("next", "sense" or "return")."""
+        x, y, th = self.localizer.pose
+        self.state.phase = "backoff"
+        self._after_backoff = after
+        self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
 
     def _contact_neighbour(self, a: float, nxt: Cell | None) -> Cell | None:
         """The neighbour of our cell that a contact at world angle `a` touched, if one can tell.
