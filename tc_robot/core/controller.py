@@ -48,8 +48,6 @@ UNCERTAIN_WAIT_S = 3.0  # standing still this long for the estimate to place the
 LIGHT_FIX_SIGMA_M = 0.015  # a wall's place from a light-bumper reading (signal model, floor)
 BUMP_FIX_SIGMA_M = 0.01  # the body touching a wall: centre one radius from it
 WALL_FIX_MAX_M = 0.08  # a wall fix that would move the estimate further than this is refused
-DRIVE_FIX_EVERY_M = 0.03  # driving along a known wall, a light-bumper fix this often ...
-DRIVE_FIX_END_M = 0.04  # ... from a ray meeting the wall's cell face this far from its ends
 WALL_EDGE_TOL_M = 0.01  # a first sighting this close to the cell edge puts the wall on the edge
 STALL_S = 1.5  # wheels driven this long without odometry motion: blocked
 STUCK_BUMPS = 8  # bumps without reaching another cell: abandon coverage, go home
@@ -151,7 +149,6 @@ class Controller:
         self._fused_at: tuple[float, float, float, float] | None = None
         self._vel = (0.0, 0.0, 0.0)  # from odometry: to bring the pose to a reel reading's time
         self._bump_held = False  # the bumper has not released since the last bump was handled
-        self._drive_fix_at: Point | None = None  # odometry position of the last drive-by wall fix
         # Where each wall face met so far lies along its normal, with its variance (0: on its edge).
         self._walls: dict[tuple[Cell, int], tuple[float, float]] = {}
 
@@ -327,47 +324,8 @@ class Controller:
         if s.phase == "sensing":
             out += self._sense_step(f, t)
         elif s.phase in ("moving", "backoff"):
-            if s.phase == "moving":
-                self._drive_wall_fixes(f, t)
             out += self._move_step(t)
         return out
-
-    def _drive_wall_fixes(self, f: SensorFrame, t: float) -> None:
-        """While driving along a known wall, the side light bumpers fix the position across it.
-
-        The motion's cross-track control holds the estimate on the line between cell centres;
-        only a wall reading keeps the body itself off a wall 2-3 cm away. Every few centimetres
-        of travel, a sensor looking nearly square at a known obstacle neighbour gives a fix.
-        """
-        geom = self.sensors
-        sig = f.light_bump_signals
-        if geom is None or sig is None:
-            return
-        od = self.localizer.odometry_only_pose
-        last = self._drive_fix_at
-        if last is not None and math.hypot(od[0] - last[0], od[1] - last[1]) < DRIVE_FIX_EVERY_M:
-            return
-        self._drive_fix_at = (od[0], od[1])
-        x, y, th = self.localizer.pose
-        nxt = self._path_cells[0] if self._path_cells else None
-        g = self.planner.grid
-        for k, (dx, dy) in enumerate(NEIGHBOURS):
-            c = (self.cell[0] + dx, self.cell[1] + dy)
-            if c == nxt or g.state(c) != OBSTACLE:
-                continue
-            cx, cy = self._centre(c)
-            for sn in sensors_for(geom, th, k * math.pi / 2):
-                hit = geom.bumper_radius_m + geom.gap(sig[sn.packet - 46])
-                a = th + sn.angle_rad
-                cos = math.cos(a - k * math.pi / 2)
-                if not (hit < geom.range_m + geom.bumper_radius_m and cos > 0.9):
-                    continue
-                # Only a ray that meets the face of that cell (not past its end, where it may
-                # see another obstacle's side) says where that face is.
-                hx, hy = x + hit * math.cos(a), y + hit * math.sin(a)
-                along = abs(hy - cy) if dx else abs(hx - cx)
-                if along < self.D / 2 - DRIVE_FIX_END_M:
-                    self._wall_fix(t, k, hit * cos, LIGHT_FIX_SIGMA_M, "light")
 
     def _check_mode(self, f: SensorFrame, t: float) -> list[bytes]:
         s = self.state
