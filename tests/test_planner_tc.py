@@ -7,7 +7,6 @@ import pytest
 from tc_robot.core.grid import COVERED, FREE, NEIGHBOURS, OBSTACLE
 from tc_robot.core.planner import Action, make_planner
 from tc_robot.core.planner.events import EVENT_KINDS
-from tc_robot.core.planner.paths import check_path
 from tc_robot.emulator.ideal import run_ideal
 from tc_robot.world import load_world
 
@@ -197,57 +196,3 @@ def test_make_planner_errors():
         make_planner("nope", (0, 0), 0.34, 3.0)
     with pytest.raises(ValueError):
         make_planner("offline", (0, 0), 0.34, 3.0)
-
-
-ARMS = """
-name = "arms"
-cell_size = 0.34
-cable_length = 4.08
-grid = '''
-.#.
-.#.
-.#.
-.#S
-.#.
-...
-'''
-"""
-
-
-def test_a_frontier_in_pieces_at_s_gives_corridors(tmp_path):
-    # S sits in a D-wide corridor: its two arms are sub-lists of their own (S is the split cell),
-    # each covered in one go instead of ring by ring in turn (which crossed S four times).
-    path = tmp_path / "arms.toml"
-    path.write_text(ARMS)
-    run = run_ideal(load_world(path), "tc")
-    assert run.report["coverage"] == 1.0 and run.report["returned_to_base"]
-    ev = run.events
-    assert ev[[e.kind for e in ev].index("split_cell")].cell == (0, 0)
-    order = [e.target for e in ev if e.kind == "travel"]
-    up = [i for i, c in enumerate(order) if c[0] == 0 and c[1] > 0]
-    assert up == list(range(up[0], up[0] + 3))
-    assert run.report["ratio"] < 2.0
-
-
-def test_home_path_unwinds_the_cable_round_a_block():
-    # The cable runs from S under the cell left of S and along the top of a 3-cell block; back from
-    # the block's corner, going under the block is as few steps as going over it. The way home must
-    # follow the cable (over): under, it winds the cable round the block, and the robot "home" at S
-    # still has 16 m out, retreats again the same way, forever (seen on random_world(1031, "boxes")).
-    p = make_planner("tc", (0.5, 0.5), 1.0, 40.0)
-    p.start()
-    blocked = {(-1, 0), (-7, -1), (-6, -1), (-5, -1)}
-    for i in range(-12, 2):
-        for j in range(-3, 2):
-            p.grid.set_state((i, j), OBSTACLE if (i, j) in blocked else COVERED)
-    p._recompute_vbar()
-    p._rebuild_cable()
-    route = [(0, -1), (-1, -1), (-2, -1), (-2, 0), *((x, 0) for x in range(-3, -9, -1))]
-    route += [(-8, -1), (-8, -2), (-9, -2), (-10, -2), (-11, -2)]
-    p.plan = list(route)
-    p._advance_to(route[-1])
-    assert len(p.cable_points()) == 4  # S, under the cell left of S, the block's corner, the robot
-    home = p._home_path()
-    assert home[-1] == (0, 0)
-    chk = check_path(p.cable, p.cell, home, p._center, float("inf"))
-    assert chk.ok and chk.final_length < 1e-9

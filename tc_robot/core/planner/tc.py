@@ -10,38 +10,32 @@ V̄ is the exact Euclidean geodesic from S through known free cells (core.potent
 every arrival that reveals cells (on large maps: a grid-step bound in between, exact every few
 arrivals, on loop closure and before O is declared empty). A new hole in the known free space is the
 paper's internal obstacle (step 3); its saddle line is where the winding angle of the shortest paths
-round it jumps by more than pi (extended with every exact V̄ as the map grows).
+round it jumps by more than pi, and it is a virtual boundary for travel.
 
 Split cells: covering a cell that breaks the current corridor's frontier (its open and unreachable
-cells, 8-connected, not joined across a saddle line) into more pieces; the nearest piece is
-continued, the others stacked. A sub-list found in pieces at decision time (S in a corridor, a
-saddle line, a merge) is split there too. Pieces that touch again merge (not across a saddle line).
-Next cell: nearest by travel, cells within one D of the sub-list's lowest V̄ (the contour band)
-preferred, a cell above it paying a step per D over it (see `_candidates`); while the retreat
-across a new saddle line is pending (paper step 3.4) only the band counts.
+cells, 8-connected) into more pieces; the nearest piece is continued, the others stacked. Pieces
+that touch again merge. Next cell: the current sub-list's cells within one D of its lowest V̄ (a
+contour band), nearest by travel first (see `_candidates`).
 
 Every move is checked against the planner's own cable model: a Cable over every cell not known to be
 free (unknown cells count as blocked, so the model only lies in known free space and the true cable,
 over the real obstacles, is never longer). A route must not cross the model, keep it under the
 limit, stay clear of its fixed part, and arrive with the cable close to V̄ (else the robot first
-retreats along the cable: the paper's retreat across the saddle line; the shortest such route is the
-taut string of "back along the cable, out along V̄'s shortest path", `_taut_route`). Retreat legs
-along the cable are checked to unwind it (`_cable_leg`). Cells no route reaches now are deferred and
-retried from S before the robot gives up on them (an "unreachable" event).
+retreats along the cable: the paper's retreat across the saddle line). Cells no route reaches now are
+deferred and retried from S before the robot gives up on them (an "unreachable" event).
 """
 
 from __future__ import annotations
 
 import math
 from collections import deque
-from collections.abc import Callable
 
 import numpy as np
 
 from tc_robot.core.grid import COVERED, FREE, NEIGHBOURS, OBSTACLE, UNKNOWN, KnownGrid
 from tc_robot.core.planner import events as ev
 from tc_robot.core.planner.base import Action
-from tc_robot.core.planner.paths import bfs, check_path, seg_dist, shortest_path
+from tc_robot.core.planner.paths import bfs, check_path, shortest_path
 
 Cell = tuple[int, int]
 Point = tuple[float, float]
@@ -67,21 +61,14 @@ class TCPlanner:
     # the limit) needs no retreat first; beyond, the route is in the wrong class (paper step 3.4).
     class_tol_cells = 0.5
     slack_share = 0.0
-    # Saddle lines are hard virtual boundaries for travel while the retreat across a new one is
-    # pending (paper step 3.4; a route ignoring them is then a fallback). Otherwise a route may cross
-    # one when it passes the cable check and arrives in the good class (`_good_class`): near the
-    # saddle line both classes are equally long, and going round instead cost up to ~L extra steps.
-    virtual_hard = False
+    # Saddle lines are hard virtual boundaries for travel (a route ignoring them is a fallback).
+    virtual_hard = True
     # Keep this many cells between the robot and the fixed part of the cable model (the true
     # cable bends round the real corners, inside the model's cells).
     clearance_cells = 0.75
     # Step onto an open cell next to the robot when the contour continues diagonally.
     stepping_stones = True
-    window_cells = 1.0  # the contour band: V̄ within this many D of the lowest open V̄ in the corridor
-    # A cell above the band costs this many extra steps per D over it when ranking candidates
-    # (math.inf: only band cells are candidates). See `_candidates`.
-    soft_lambda = 1.0
-    saddle_refresh = True
+    window_cells = 1.0  # candidates: V̄ within this many D of the lowest open V̄ in the corridor
 
     def __init__(self, base: Point, cell_size: float, cable_length: float, *, margin: float = 0.0):
         self.grid = KnownGrid(base, cell_size)
@@ -108,7 +95,6 @@ class TCPlanner:
         self.plan: list[Cell] = []
         self.commit: Cell | None = None
         self.cable = None
-        self._cable_cells = None
         self._cable_dirty = True
         self._field = None  # (lo, GeodesicField)
         self._theta = None  # (lo, [n_holes, cols, rows]) winding angles for saddle tests
@@ -119,9 +105,6 @@ class TCPlanner:
         self._stale = False
         self._saddle_edges: dict[tuple[Cell, Cell], None] = {}
         self._virtual = True  # whether paths respect saddle lines (off for a fallback search)
-        self._map_version = 0  # bumped whenever M changes (memo key)
-        self._along_memo = None
-        self._home_memo = None
         self._started = False
         self._sensed_base = False
         self._done = False
@@ -152,7 +135,6 @@ class TCPlanner:
 
     def on_arrival(self, cell: Cell, neighbours: dict[Cell, int] | None = None) -> list:
         mark = len(self.events)
-        self._map_version += 1
         cell = (int(cell[0]), int(cell[1]))
         self._advance_to(cell)
         newly = self.grid.state(cell) != COVERED
@@ -169,7 +151,6 @@ class TCPlanner:
 
     def on_blocked(self, cell: Cell, blocked_cell: Cell) -> list:
         mark = len(self.events)
-        self._map_version += 1
         self._advance_to((int(cell[0]), int(cell[1])))
         b = (int(blocked_cell[0]), int(blocked_cell[1]))
         self._emit(ev.Blocked(self.cell, b))
@@ -284,10 +265,6 @@ class TCPlanner:
             exact = _holes_count((st == FREE) | (st == COVERED)) != self._hole_count
         if exact:
             self._recompute_vbar()
-            if self.holes and self.saddle_refresh:
-                # The saddle lines run on as the known map grows (they end at the far wall): extend
-                # them with V̄, so cells sensed beyond the old end are still told apart by side.
-                self._compute_saddles()
         else:
             # Large map, no loop closed: V̄ of the new cells by one grid step from their known
             # neighbours (an upper bound: never promises more reach than there is). The exact
@@ -302,15 +279,8 @@ class TCPlanner:
         cur = self.stack[-1] if self.stack else None
         for q in new_free:
             if self._across_saddle(cell, q):
-                continue  # a virtual boundary: q is covered from its own side (below)
+                continue  # a virtual boundary: q is covered from its own side (safety net later)
             self._open_cell(q, cur)
-        for d in NEIGHBOURS:
-            # A known free cell held back by a saddle line when it was sensed joins O when the robot
-            # comes by on its own side (else only the final safety net finds it: a trip back).
-            q = _add(cell, d)
-            if self.grid.state(q) == FREE and q not in self.open and q not in self.unreach:
-                if not self._across_saddle(cell, q):
-                    self._open_cell(q, cur)
         self._refresh_open()
         if self.use_corridors:
             self._merge_corridors(new_free)
@@ -372,7 +342,6 @@ class TCPlanner:
         blocked = ~((st == FREE) | (st == COVERED))
         old = self.cable_points()
         cab = Cable.from_cells(self.grid.base, blocked, self.grid.window_origin(lo), self.D)
-        self._cable_cells = (blocked, self.grid.window_origin(lo))  # the model's obstacles
         for p in old[1:]:
             cab.move_to(p)
         if not old:
@@ -394,8 +363,6 @@ class TCPlanner:
                 r = _add(q, d)
                 lab = self.label.get(r)
                 if lab is not None and lab != cur and lab in self.stack and lab not in touched:
-                    if self._across_saddle(q, r):
-                        continue  # the two sides of a saddle line stay separate sub-lists
                     touched.append(lab)
         for lab in touched:
             for c in [c for c, v in self.label.items() if v == lab]:
@@ -405,11 +372,7 @@ class TCPlanner:
             self._ncomp[cur] = len(self._components(cur))
 
     def _components(self, cid: int) -> list[list[Cell]]:
-        """The corridor's frontier pieces: its open and unreachable cells, 8-connected, not joined
-        across a saddle line (cells there reach S round different sides of an obstacle, so they are
-        covered from different sides, as the paper's corridors)."""
         cells = {c: None for c in sorted(self.label) if self.label[c] == cid}
-        across = self._saddle_sides(cells)
         seen: dict[Cell, None] = {}
         comps: list[list[Cell]] = []
         for c in cells:
@@ -422,34 +385,12 @@ class TCPlanner:
                 x = queue.popleft()
                 for d in EIGHT:
                     y = _add(x, d)
-                    if y in cells and y not in seen and not (across and across(x, y)):
+                    if y in cells and y not in seen:
                         seen[y] = None
                         comp.append(y)
                         queue.append(y)
             comps.append(sorted(comp))
         return comps
-
-    def _saddle_sides(self, cells) -> Callable[[Cell, Cell], bool] | None:
-        """A test `across(a, b)` for cells of `cells` (the winding angle round some hole jumps by
-        more than pi between them), or None when no hole is known."""
-        if self._theta is None or not cells:
-            return None
-        lo, theta = self._theta
-        n, cols, rows = theta.shape
-        idx = np.array(list(cells), dtype=int).reshape(-1, 2) - np.array(lo)
-        ok = (idx[:, 0] >= 0) & (idx[:, 0] < cols) & (idx[:, 1] >= 0) & (idx[:, 1] < rows)
-        vals = np.full((len(idx), n), np.inf)
-        vals[ok] = theta[:, idx[ok, 0], idx[ok, 1]].T
-        th = {c: tuple(v) for c, v in zip(cells, vals.tolist(), strict=True)}
-
-        def across(a: Cell, b: Cell) -> bool:
-            return any(
-                abs(x - y) > math.pi
-                for x, y in zip(th[a], th[b], strict=True)
-                if x != math.inf and y != math.inf
-            )
-
-        return across
 
     def _detect_split(self, cell: Cell, cur: int) -> None:
         comps = self._components(cur)
@@ -462,10 +403,8 @@ class TCPlanner:
         dist = bfs(self.cell, self._covered)
 
         def entry(comp: list[Cell]) -> tuple:
-            # By its open cells: a piece's unreachable cells are not where it is entered.
-            cells = [c for c in comp if c in self.open] or comp
-            best = min(self._steps_to(c, dist) for c in cells)
-            vmin = min(self.grid.vbar(c) for c in cells)
+            best = min(self._steps_to(c, dist) for c in comp)
+            vmin = min(self.grid.vbar(c) for c in comp)
             return (best, vmin, comp[0])
 
         ranked = sorted(comps, key=entry)
@@ -516,8 +455,14 @@ class TCPlanner:
             dist = bfs(self.cell, self._covered, self._edge_ok)
             best = None
             for pos, cid in enumerate(self.stack):
-                cs = [c for c in self.open if self.label.get(c) == cid and c not in self.deferred]
-                steps = min((self._steps_to(c, dist) for c in cs), default=math.inf)
+                steps = min(
+                    (
+                        self._steps_to(c, dist)
+                        for c in self.open
+                        if self.label.get(c) == cid and c not in self.deferred
+                    ),
+                    default=math.inf,
+                )
                 key = (steps, -pos)
                 if best is None or key < best[0]:
                     best = (key, cid)
@@ -526,51 +471,24 @@ class TCPlanner:
                 self.stack.append(best[1])
         top = self.stack[-1]
         self._ncomp[top] = len(self._components(top))
-        if self.use_corridors and self._ncomp[top] > 1:
-            # The sub-list has come apart without a split on arrival (S itself in a corridor, pieces
-            # cut by a saddle line, a merge or a V̄ update): treat the robot's cell as the split
-            # cell, so each piece is a corridor of its own and the contours are followed within
-            # one (the paper's corridors) instead of zig-zagging ring by ring between them.
-            self._ncomp[top] = 1
-            self._detect_split(self.cell, top)
-            return self._current_corridor()
         if not any(self.label.get(c) == top and c not in self.deferred for c in self.open):
             return self._current_corridor()
         return top
 
     def _candidates(self, cid: int) -> list[Cell]:
-        """The current sub-list's cells, best first: nearest by travel, the contour band preferred.
-
-        The paper extracts O[1], the lowest V̄ of the sub-list; cells within one D of it (the
-        contour band the robot is sweeping) are equally early, and among them the nearest costs the
-        least travel. A cell above the band is not forbidden but pays `soft_lambda` steps per D over
-        it: a cell next to the robot just above the band is taken rather than crossing the map for
-        a band cell left behind and coming back later (the ring-by-ring zig-zag), while a band cell
-        a step or two away still comes first, so the sweep stays on the contours. While a retreat
-        across a new saddle line is pending (paper step 3.4) only the band counts: the lowest cells,
-        now nearer S round the other side, come first."""
+        """The current sub-list's cells on the lowest contour band, best first."""
         cells = [c for c in self.open if self.label.get(c) == cid and c not in self.deferred]
         vmin = min(self.grid.vbar(c) for c in cells)
         band = vmin + self.window_cells * self.D - 1e-9
-        lam = math.inf if self._saddle_pending else self.soft_lambda
-        if self.window_cells == math.inf:
-            window = dict.fromkeys(cells)
-        elif lam == math.inf:
-            window = {c: None for c in cells if self.grid.vbar(c) < band}
-        else:
-            window = dict.fromkeys(cells)
+        window = {c: None for c in cells if self.grid.vbar(c) < band or self.window_cells == math.inf}
         dist = bfs(self.cell, self._covered, self._edge_ok)
 
         def key(c: Cell) -> tuple:
-            # Travel first (with the penalty above the band); then the lower V̄ (the sweep leaves no
-            # lower cell behind to come back for); then the cell with the fewest open neighbours in
-            # the window (an end of the contour arc, as in Warnsdorff's rule); the cell breaks ties.
-            v = self.grid.vbar(c)
-            cost = self._steps_to(c, dist)
-            if lam != math.inf and v > band:
-                cost += lam * (v - band) / self.D
+            # Nearest first (travel is the cost); then the cell with the fewest open neighbours in
+            # the band (an end of the contour arc: sweeping from an end leaves nothing behind, as
+            # in Warnsdorff's rule); then lower V̄; the cell itself breaks exact ties.
             deg = sum(1 for d in NEIGHBOURS if _add(c, d) in window)
-            return (cost, round(v, 9), deg, c)
+            return (self._steps_to(c, dist), deg, round(self.grid.vbar(c), 9), c)
 
         ranked = sorted(window, key=key)
         if self.stepping_stones and ranked and self._steps_to(ranked[0], dist) == 2:
@@ -629,10 +547,9 @@ class TCPlanner:
             self.grid.set_saddle_window(lo, np.zeros(np.shape(f.dist), dtype=bool))
             return
         thetas = []
-        npar = self._node_parents()  # one per field, shared by every hole
         for h in self.holes:
             hx, hy = self._center(h[0])
-            thetas.append(_winding(f, self.grid.window_origin(lo), self.D, (hx, hy), self.grid.base, npar))
+            thetas.append(_winding(f, self.grid.window_origin(lo), self.D, (hx, hy), self.grid.base))
         theta = np.stack(thetas)
         self._theta = (lo, theta)
         mask = np.zeros(theta.shape[1:], dtype=bool)
@@ -654,7 +571,7 @@ class TCPlanner:
 
     def _edge_ok(self, a: Cell, b: Cell) -> bool:
         """A step is allowed unless it crosses a saddle line (a virtual boundary)."""
-        if not (self.virtual_hard or self._saddle_pending) or not self._virtual or not self._saddle_edges:
+        if not self.virtual_hard or not self._virtual or not self._saddle_edges:
             return True
         return (min(a, b), max(a, b)) not in self._saddle_edges
 
@@ -715,10 +632,11 @@ class TCPlanner:
         """
         chain = self._descent_chain(c)
         starts: list[tuple[tuple[Cell, ...], Cell]] = [((), self.cell), *self._along_cable()]
-        if starts[-1][1] != (0, 0):
-            home = self._home_path()
+        legs, here = starts[-1]
+        if here != (0, 0):
+            home = shortest_path(here, (0, 0), self._covered)
             if home is not None:
-                starts.append((home, (0, 0)))
+                starts.append((legs + home, (0, 0)))
         options: list[tuple[int, int, tuple[Cell, ...], tuple[Cell, ...]]] = []
         for n, (retreat, x) in enumerate(starts):
             seen = []
@@ -729,9 +647,6 @@ class TCPlanner:
         geo = self._geodesic_route(c)
         if geo is not None:
             options.append((len(geo[0]) + len(geo[1]), -1, geo[0], geo[1]))
-        taut = self._taut_route(c)
-        if taut is not None:
-            options.append((len(taut[0]) + len(taut[1]), -2, taut[0], taut[1]))
         options.sort(key=lambda o: (o[0], o[1]))
         best_valid = None
         for _, _, retreat, travel in options:
@@ -771,57 +686,8 @@ class TCPlanner:
                 return None
             retreat.extend(leg)
             here = a_cell
-        travel = self._follow_bends(here, bends[k:], c)
-        if not travel:
-            return None
-        return tuple(retreat), travel
-
-    def _taut_route(self, c: Cell):
-        """(retreat, travel) of the shortest route to c that arrives with the cable on V̄'s
-        shortest path: the taut string of "back along the cable to S, then out along the geodesic".
-
-        Retreating to S and going out again is always in the right class but walks the common part
-        twice; pulled taut (the cable model over the same corners, dragged along that route from
-        here), it only goes back round the cable's anchors it must unwind and then cuts across to
-        the geodesic. The anchors it shares with the cable are the retreat (paper step 3.4), the
-        rest is travel. Route cells hug the taut string's bends; the caller checks the result."""
-        lo, f = self._field
-        i, j = c[0] - lo[0], c[1] - lo[1]
-        if self._cable_cells is None or not (0 <= i < f.dist.shape[0] and 0 <= j < f.dist.shape[1]):
-            return None
-        if not np.isfinite(f.dist[i, j]) or not self.cable.anchors[1:]:
-            return None  # no anchor to unwind: the direct routes cover this
-        home = self._home_path()
-        out = self._follow_bends((0, 0), self._bend_chain(int(f.parent[i, j])), c)
-        if home is None or out is None:
-            return None
-        from tc_robot.core.cable import Cable
-
-        blocked, origin = self._cable_cells
-        t = Cable.from_cells(self._center(self.cell), blocked, origin, self.D)
-        for q in (*home, *out):
-            t.move_to(self._center(q))
-        bends = t.anchors[1:]
-        anchors = self.cable_points()[1:-1]
-        k = 0  # the taut route goes back round the cable's last k anchors first
-        while k < min(len(bends), len(anchors)) and math.dist(bends[k], anchors[-1 - k]) < 1e-6:
-            k += 1
-        retreat: tuple[Cell, ...] = ()
-        here = self.cell
-        if k:
-            for legs, cell, idx in self._along_cable(with_index=True):
-                if idx < len(anchors) - k:
-                    break
-                retreat, here = legs, cell
-        travel = self._follow_bends(here, bends[k:], c)
-        if travel is None or not travel:
-            return None
-        return retreat, travel
-
-    def _follow_bends(self, start: Cell, pts: list[Point], c: Cell) -> tuple[Cell, ...] | None:
-        """Cells from start round the bend points pts (metres, in order) to c."""
-        here = start
         travel: list[Cell] = []
+        pts = [*bends[k:]]
         for b in range(len(pts)):
             b_cell = self._bend_cell(pts, b)
             if b_cell is None or b_cell == here:
@@ -835,10 +701,12 @@ class TCPlanner:
         if leg is None:
             return None
         travel.extend(leg)
-        return tuple(travel)
+        if not travel:
+            return None
+        return tuple(retreat), tuple(travel)
 
-    def _node_parents(self) -> np.ndarray:
-        """Predecessor of each node (extended index, 0 = S) on V̄'s shortest paths, per field."""
+    def _bend_chain(self, node: int) -> list[Point]:
+        """Bend points (metres) of the shortest path from S ending at `node` (-1: none)."""
         lo, f = self._field
         if getattr(self, "_npar_for", None) is not f:
             nodes = np.asarray(f.nodes, dtype=float).reshape(-1, 2)
@@ -847,12 +715,6 @@ class TCPlanner:
                 np.concatenate([[0.0], np.asarray(f.node_dist, dtype=float)]),
             )
             self._npar_for = f
-        return self._npar
-
-    def _bend_chain(self, node: int) -> list[Point]:
-        """Bend points (metres) of the shortest path from S ending at `node` (-1: none)."""
-        lo, f = self._field
-        self._node_parents()
         out: list[Point] = []
         nodes = np.asarray(f.nodes, dtype=float).reshape(-1, 2)
         k = node + 1  # extended index (0 = S)
@@ -966,108 +828,35 @@ class TCPlanner:
         if self.cell == (0, 0) and self.cable_length() < 1e-6:
             return None
         path = self._home_path()
-        return self._retreat(path, "abort") if path else None
+        return None if path is None else self._retreat(path, "abort")
 
-    def _along_cable(self, with_index: bool = False) -> list:
+    def _along_cable(self) -> list[tuple[tuple[Cell, ...], Cell]]:
         """Back along the cable, anchor by anchor (the last wrap corner first): for each, the cells
-        from here to that anchor's cell through covered cells, and that cell (and with_index: the
-        anchor's index among the cable's anchors, S excluded). Kept until the robot or the map
-        changes (several routes of one decision start from it)."""
-        key = (self.cell, tuple(self.cable_points()), self._map_version)
-        if self._along_memo is None or self._along_memo[0] != key:
-            self._along_memo = (key, self._along_cable_legs())
-        out = self._along_memo[1]
-        return list(out) if with_index else [(legs, cell) for legs, cell, _ in out]
-
-    def _along_cable_legs(self) -> list[tuple[tuple[Cell, ...], Cell, int]]:
-        pts = self.cable_points()
-        anchors = pts[1:-1]
+        from here to that anchor's cell through covered cells, and that cell."""
+        anchors = self.cable_points()[1:-1]
         legs: list[Cell] = []
         here = self.cell
-        cab = self.cable.copy() if self.cable is not None else None
-        prefix = [0.0]
-        for a, b in zip(pts[:-1], pts[1:], strict=True):
-            prefix.append(prefix[-1] + math.dist(a, b))
-        out: list[tuple[tuple[Cell, ...], Cell, int]] = []
+        out: list[tuple[tuple[Cell, ...], Cell]] = []
         for k in range(len(anchors) - 1, -1, -1):
             a_cell = self._anchor_cell(anchors, k)
             if a_cell is None or a_cell == here:
                 continue
-            expect = prefix[k + 1] + math.dist(anchors[k], self._center(a_cell))
-            got = self._cable_leg(cab, here, a_cell, (anchors[k], pts[k + 2]), expect)
-            if got is None:
-                continue
-            leg, cab = got
-            legs.extend(leg)
-            here = a_cell
-            out.append((tuple(legs), here, k))
-        return out
-
-    def _cable_leg(self, cab, here: Cell, goal: Cell, seg: tuple[Point, Point], expect: float):
-        """(cells here -> goal retracing the cable segment seg, the cable copy after them), or None.
-
-        The fewest-steps path may go round an obstacle the other way than the cable (two routes of
-        equal steps either side of a block): that winds the cable instead of unwinding it, and a
-        retreat home along it never gets the cable back. So the leg is checked on a copy of the
-        cable (no crossing, the cable no longer than `expect` on arrival); failing that, the path is
-        kept to the covered cells next to the segment (within about a cell: the cells beyond an
-        obstacle touching it are farther), then as a last resort the unchecked fewest-steps path.
-        """
-        line = (self._cell_coords(seg[0]), self._cell_coords(seg[1]))
-        first = shortest_path(here, goal, self._covered, line=line)
-        if cab is None:
-            return None if first is None else (first, None)
-        tries = [first]
-        for r in (1.0, 1.45):
-            reach = r * self.D
-
-            def near(c: Cell, reach=reach) -> bool:
-                return self._covered(c) and seg_dist(self._center(c), seg[0], seg[1]) <= reach
-
-            tries.append(shortest_path(here, goal, near, line=line))
-        tol = 0.1 * self.D
-        for leg in tries:
+            leg = shortest_path(here, a_cell, self._covered)
             if leg is None:
                 continue
-            c2 = cab.copy()
-            if any(c2.move_to(self._center(c)).crossed for c in leg):
-                continue
-            if c2.length() <= expect + tol:
-                return leg, c2
-        if first is None:
-            return None
-        c2 = cab.copy()
-        for c in first:
-            c2.move_to(self._center(c))
-        return first, c2
-
-    def _cell_coords(self, p: Point) -> tuple[float, float]:
-        """A point in (fractional) planner cell coordinates (cell centres are integers)."""
-        bx, by = self.grid.base
-        return ((p[0] - bx) / self.D, (p[1] - by) / self.D)
+            legs.extend(leg)
+            here = a_cell
+            out.append((tuple(legs), here))
+        return out
 
     def _home_path(self) -> tuple[Cell, ...] | None:
         """Back along the cable: through its anchors in reverse order, then to S."""
-        key = (self.cell, tuple(self.cable_points()), self._map_version)
-        if self._home_memo is None or self._home_memo[0] != key:
-            self._home_memo = (key, self._home_path_legs())
-        return self._home_memo[1]
-
-    def _home_path_legs(self) -> tuple[Cell, ...] | None:
         along = self._along_cable()
         legs, here = along[-1] if along else ((), self.cell)
-        if here == (0, 0):
-            return legs
-        cab = self.cable.copy() if self.cable is not None else None
-        if cab is not None:
-            for c in legs:
-                cab.move_to(self._center(c))
-        pts = self.cable_points()
-        first = pts[1] if len(pts) > 2 else pts[-1]
-        got = self._cable_leg(cab, here, (0, 0), (self.grid.base, first), 0.0)
-        if got is None:
+        leg = shortest_path(here, (0, 0), self._covered)
+        if leg is None:
             return None
-        return legs + got[0]
+        return legs + leg
 
     def _final_phase(self) -> Action | None:
         """O has no cell left to try: pick up stragglers, retry deferred cells from S, go home."""
@@ -1171,16 +960,14 @@ def _count_decreased(old_field, new_field, eps: float) -> int:
     return int(np.count_nonzero(sub[ok] < d0[ok] - eps))
 
 
-def _winding(field, origin: Point, d: float, h: Point, source: Point, npar=None) -> np.ndarray:
+def _winding(field, origin: Point, d: float, h: Point, source: Point) -> np.ndarray:
     """Angle swept around point h by the shortest path from S to each cell centre (inf where
-    unreachable): the sum of the signed angles of its straight pieces, each under pi. `npar`: the
-    nodes' parents (`_node_parents`), if already known."""
+    unreachable): the sum of the signed angles of its straight pieces, each under pi."""
     nodes = np.vstack(
         [np.asarray(source, dtype=float).reshape(1, 2), np.asarray(field.nodes, dtype=float).reshape(-1, 2)]
     )
     nd = np.concatenate([[0.0], np.asarray(field.node_dist, dtype=float)])
-    if npar is None:
-        npar = _node_parents(nodes, nd)
+    npar = _node_parents(nodes, nd)
     ang = np.full(len(nodes), np.inf)
     ang[0] = 0.0
     for i in np.argsort(nd, kind="stable"):
