@@ -310,7 +310,8 @@ class _Scene:
         dth = np.where(dth >= np.pi, dth - _TWO_PI, np.where(dth < -np.pi, dth + _TWO_PI, dth))
         alo = thv + np.minimum(np.minimum.reduceat(dth, st), 0.0)
         ahi = thv + np.maximum(np.maximum.reduceat(dth, st), 0.0)
-        rlo = np.maximum(c.take(us), 0.0)
+        cu = c.take(us)
+        rlo = np.maximum(cu - 1e-7 * (1.0 + np.abs(cu)), 0.0)  # (the pairs meet c within a tolerance)
         rhi = np.maximum(np.maximum.reduceat(r_t, st), np.hypot(gx - self.sx, gy - self.sy))
         for a, b in _run_chunks(self.incident_bound(alo, ahi) + n, _CHUNK):
             ptr, items = self.incident(alo[a:b], ahi[a:b], rlo[a:b], rhi[a:b])
@@ -416,10 +417,8 @@ class _Scene:
         # than, may graze: the corners, and the edges of a rectangle from its corner at the
         # viewpoint (as points at distance 0); the group ends (sentinels) graze nothing.
         atv = np.flatnonzero(~away[: 4 * nrg])
-        cc, rr = (
-            atv % 4,
-            atv // 4,
-        )  # corner c of rectangle r; its cyclic neighbours c +- 1
+        # Corner c of rectangle r at the viewpoint: its cyclic neighbours c +- 1 give the edges.
+        cc, rr = atv % 4, atv // 4
         nb = np.stack([rr * 4 + (cc + 1) % 4, rr * 4 + (cc + 3) % 4], axis=1).ravel()
         ia = np.concatenate([np.flatnonzero(away), nb])
         gs = np.arange(ng) * 8.0
