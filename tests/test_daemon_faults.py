@@ -123,7 +123,7 @@ def test_unplugged_port_stops_wheels_reconnects_and_completes(procs):
     assert report["emulator"]["reopens"] == 1
     assert report["emulator"]["faults"]["unplugged_out"] > 0
     # Recovery or a clear exit: the run ends by itself, says why, and leaves the robot stopped
-    # in Passive. (Whether the coverage survives the blind driving is the xfail test below.)
+    # in Passive. (Whether the coverage survives the blind driving is the test below.)
     assert rc == 0, run.stderr_tail()
     assert run.result()["reason"] == "complete" or run.result()["reason"].startswith("aborted: "), (
         run.result()
@@ -165,13 +165,6 @@ def test_robot_moved_during_a_short_outage_still_completes():
     assert rep["returned_to_base"] and rep["coverage"] >= 0.99 and not st["aborting"], (rep, st)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="8 s blind at the last speed drives the robot into a wall and round the obstacle; going "
-    "back to the last arrived cell's centre it is pinned on the obstacle and abandons coverage "
-    "('8 bumps without leaving cell'). It passed with one intermediate controller of this session "
-    "and not with the next: the outcome hangs on details, not on a recovery that works",
-)
 def test_robot_moved_during_a_long_outage_still_completes():
     rep, st = _outage_run("unplug:at=32,for=8")
     assert rep["returned_to_base"] and rep["coverage"] >= 0.99 and not st["aborting"], (rep, st)
