@@ -230,12 +230,9 @@ class Localizer:
             x = self._ekf.x
             pts.append((float(x[3]), float(x[4])))
         var = 0.0
-        tail = [*pts[1:], (float(self._ekf.x[0]), float(self._ekf.x[1]))]
-        for i in range(1, len(pts) - 1 if key is not None else len(pts)):
-            cov = covs[i]
-            if cov is None:
-                cov = np.eye(2) * sigma_m**2
-            g = _unit(pts[i], pts[i - 1]) - _unit(tail[i], pts[i])
+        for i in range(1, len(pts) - 1):  # the earlier corners (the last is in the state)
+            cov = covs[i] if covs[i] is not None else np.eye(2) * sigma_m**2
+            g = _unit(pts[i], pts[i - 1]) - _unit(pts[i + 1], pts[i])
             var += float(g @ cov @ g)
         return pts, var
 
@@ -247,11 +244,16 @@ class Localizer:
         x, P = self._ekf.x, self._ekf.P
         return (float(x[3]), float(x[4])), P[3:5, 3:5].copy()
 
-    def _swap_corner(self, key: tuple[float, float] | None, prior: Point, sigma_m: float) -> None:
+    def _stash_corner(self) -> tuple[np.ndarray, np.ndarray]:
+        """The corner in the state (if any) leaves it with what it knows: → the pose's x, P."""
         x, P = self._ekf.x.copy(), self._ekf.P.copy()
         if self._corner is not None:
             self._corner_store[self._corner] = (x[3:5].copy(), P[3:5, 3:5].copy())
-            x, P = x[:3], P[:3, :3]
+            self._corner = None
+        return x[:3], P[:3, :3]
+
+    def _swap_corner(self, key: tuple[float, float] | None, prior: Point, sigma_m: float) -> None:
+        x, P = self._stash_corner()
         self._corner = key
         if key is not None:
             mean, cov = self._corner_store.get(key, (np.asarray(prior, dtype=float), np.eye(2) * sigma_m**2))
@@ -294,13 +296,12 @@ class Localizer:
         bearing_rad: float,
         last_corner: Point,
         t: float,
-        extra_var: float = 0.0,
         via_corner: bool = True,
     ) -> UpdateResult:
         self.t_last = t
         if not self.use_bearing:
             return UpdateResult("bearing", False, math.nan, math.nan, math.nan, "disabled")
-        terms = self._bearing_terms(last_corner, extra_var, via_corner)
+        terms = self._bearing_terms(last_corner, via_corner)
         if terms is None:
             return UpdateResult("bearing", False, math.nan, math.nan, math.nan, "degenerate")
         return self._update("bearing", bearing_rad, *terms, wrap=True)
@@ -318,21 +319,16 @@ class Localizer:
         out = []
         for via, pts in ((True, corners), (False, corners[:-1])):
             total = 0.0
-            for kind, z, terms in (
-                ("payout", payout_m, self._payout_terms(pts, extra_var, via) if self.use_payout else None),
-                (
-                    "bearing",
-                    bearing_rad,
-                    self._bearing_terms(pts[-1], 0.0, via)
-                    if self.use_bearing and bearing_rad is not None
-                    else None,
-                ),
-            ):
-                if terms is None or z is None:
-                    continue
-                hx, H, R = terms
-                y = om.wrap_angle(z - hx) if kind == "bearing" else z - hx
-                total += y * y / (float(H @ self._ekf.P @ H) + R[0, 0])
+            terms = self._payout_terms(pts, extra_var, via) if self.use_payout else None
+            if terms is not None:
+                y, S = self._innovation(payout_m, *terms, wrap=False)
+                total += y * y / S
+            terms = (
+                self._bearing_terms(pts[-1], via) if self.use_bearing and bearing_rad is not None else None
+            )
+            if terms is not None:
+                y, S = self._innovation(bearing_rad, *terms, wrap=True)
+                total += y * y / S
             out.append(total)
         return out[0], out[1]
 
@@ -350,15 +346,14 @@ class Localizer:
         return hx, H, R
 
     def _bearing_terms(
-        self, last_corner: Point, extra_var: float, via_corner: bool
+        self, last_corner: Point, via_corner: bool
     ) -> tuple[float, np.ndarray, np.ndarray] | None:
         hx, H = bearing_model(self._ekf.x, last_corner)
         if H is None:
             return None
         if self._corner is not None:  # the angle to c moves opposite to p
             H = np.concatenate([H, -H[:2] if via_corner else np.zeros(2)])
-        R = self._R_bearing if extra_var <= 0.0 else self._R_bearing + extra_var
-        return hx, H, R
+        return hx, H, self._R_bearing
 
     def on_wall(self, normal: Point, offset: float, sigma: float, t: float) -> UpdateResult:
         """The robot's centre lies on the line n·p = offset (a wall seen or touched at a known place).
@@ -374,13 +369,18 @@ class Localizer:
         H[0], H[1] = nx, ny
         return self._update("wall", offset, hx, H, np.array([[sigma * sigma]]), wrap=False)
 
+    def _innovation(
+        self, z: float, hx: float, H: np.ndarray, R: np.ndarray, wrap: bool
+    ) -> tuple[float, float]:
+        """y = z ⊖ h(x) and its variance S = H P Hᵀ + R (scalar measurements)."""
+        # Residual wrapped BEFORE gating (robot_localization #237: unwrapped yaw near ±π got gated).
+        y = om.wrap_angle(z - hx) if wrap else z - hx
+        return y, float(H @ self._ekf.P @ H) + R[0, 0]
+
     def _update(
         self, kind: str, z: float, hx: float, H: np.ndarray, R: np.ndarray, wrap: bool
     ) -> UpdateResult:
-        # Residual wrapped BEFORE gating (robot_localization #237: unwrapped yaw near ±π got gated).
-        y = om.wrap_angle(z - hx) if wrap else z - hx
-        P = self._ekf.P
-        S = float(H @ P @ H) + R[0, 0]  # H P Hᵀ + R (scalar)
+        y, S = self._innovation(z, hx, H, R, wrap)
         d2 = y * y / S  # yᵀ S⁻¹ y; for dim_z = 1 the solve is a division
         sigma = math.sqrt(S)
         self._nis_last, self._innovation_last = d2, y
@@ -436,10 +436,7 @@ class Localizer:
         """Re-seat the filter (e.g. docked at S); the encoder reference is kept."""
         x = np.array([float(pose[0]), float(pose[1]), om.wrap_angle(float(pose[2]))])
         P = np.diag([1e-4, 1e-4, 4e-4]) if cov is None else np.asarray(cov, dtype=float)
-        if self._corner is not None:  # the corner leaves with what it knows; it re-enters on use
-            xs, Ps = self._ekf.x, self._ekf.P
-            self._corner_store[self._corner] = (xs[3:5].copy(), Ps[3:5, 3:5].copy())
-            self._corner = None
+        self._stash_corner()  # it re-enters on use
         self._ekf.set_state(x, P)
         if odometry_too:
             self._dr = (x[0], x[1], x[2])
