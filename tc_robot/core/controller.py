@@ -116,7 +116,7 @@ class Controller:
         )
         self._body_radius = body_diameter(p, self.D) / 2
         self.sensors: SensorGeometry | None = (
-            create2_light_bumper(body_diameter(p, self.D) / 2) if p.has_light_bumper else None
+            create2_light_bumper(self._body_radius) if p.has_light_bumper else None
         )
         self.cell: Cell = (0, 0)  # planner cells are relative to S
         self.action: Action | None = None
@@ -669,8 +669,7 @@ class Controller:
         if stall:
             side = "stall"
         # The neighbour the contact points at, if the estimate can say which cell we are in.
-        # (The heading is taken as it is: the EKF's heading variance is conservative, and the
-        # bumper only says front / front-left / front-right anyway.)
+        # (The heading is taken as it is: the bumper only says front / front-left / front-right.)
         nxt = self._path_cells[0] if self._path_cells else None
         hit = None
         if self.tracker.certain_cell(x, y, self.localizer.cov) is not None:
