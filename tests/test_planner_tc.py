@@ -7,8 +7,10 @@ import pytest
 from tc_robot.core.grid import COVERED, FREE, NEIGHBOURS, OBSTACLE
 from tc_robot.core.planner import Action, make_planner
 from tc_robot.core.planner.events import EVENT_KINDS
+from tc_robot.core.planner.paths import check_path
 from tc_robot.emulator.ideal import run_ideal
 from tc_robot.world import load_world
+from tc_robot.world.random_worlds import random_world
 
 warnings.filterwarnings("ignore", category=RuntimeWarning)
 
@@ -191,8 +193,78 @@ def test_bump_marks_the_cell_and_replans():
     assert len(covered) >= int(np.sum(free)) * 0.9
 
 
+def test_a_covered_cell_that_bumps_is_not_planned_through_again():
+    # A sliver of furniture between two covered cells: the step between them bumps every time.
+    # The cell stays covered (it was), but no later route takes that step (it was retried until
+    # the daemon's stuck abort, seen in the cluttered world).
+    world = load_world("small-room")
+    free = world.free_cells()
+    bc = world.base_cell
+    p = make_planner("tc", world.base, world.cell_size, world.cable_length)
+
+    def sense(c):
+        out = {}
+        for dc, dr in NEIGHBOURS:
+            q = (c[0] + dc, c[1] + dr)
+            w = (bc[0] + q[0], bc[1] + q[1])
+            out[q] = FREE if world.in_grid(w) and free[w] else OBSTACLE
+        return out
+
+    p.start()
+    p.on_arrival((0, 0), sense((0, 0)))
+    here, wall, bumps = (0, 0), None, 0
+    for _ in range(3000):
+        act = p.next_action()
+        if act is None:
+            break
+        for c in act.path:
+            step = (min(here, c), max(here, c))
+            if wall is None and p.grid.state(c) == COVERED and act.kind == "travel":
+                wall = step  # the first step back into a covered cell is the one that bumps
+            if step == wall:
+                bumps += 1
+                p.on_blocked(here, c)
+                assert p.grid.state(c) == COVERED
+                break
+            here = c
+            p.on_arrival(c, sense(c))
+    assert wall is not None and bumps == 1
+    assert here == (0, 0) and p.events[-1].kind == "done"
+    assert len(set(p.grid.cells_with(COVERED))) == int(np.sum(free))
+
+
 def test_make_planner_errors():
     with pytest.raises(ValueError):
         make_planner("nope", (0, 0), 0.34, 3.0)
     with pytest.raises(ValueError):
         make_planner("offline", (0, 0), 0.34, 3.0)
+
+
+def test_home_path_unwinds_the_cable_round_a_block():
+    # The cable runs from S under the cell left of S and along the top of a 3-cell block; back from
+    # the block's corner, going under the block is as few steps as going over it. The way home must
+    # follow the cable (over): under, it winds the cable round the block, and the robot "home" at S
+    # still has 16 m out, retreats again the same way, forever (seen on random_world(1031, "boxes")).
+    p = make_planner("tc", (0.5, 0.5), 1.0, 40.0)
+    p.start()
+    blocked = {(-1, 0), (-7, -1), (-6, -1), (-5, -1)}
+    for i in range(-12, 2):
+        for j in range(-3, 2):
+            p.grid.set_state((i, j), OBSTACLE if (i, j) in blocked else COVERED)
+    p._recompute_vbar()
+    p._rebuild_cable()
+    route = [(0, -1), (-1, -1), (-2, -1), (-2, 0), *((x, 0) for x in range(-3, -9, -1))]
+    route += [(-8, -1), (-8, -2), (-9, -2), (-10, -2), (-11, -2)]
+    p.plan = list(route)
+    p._advance_to(route[-1])
+    assert len(p.cable_points()) == 4  # S, under the cell left of S, the block's corner, the robot
+    home = p._home_path()
+    assert home[-1] == (0, 0)
+    chk = check_path(p.cable, p.cell, home, p._center, float("inf"))
+    assert chk.ok and chk.final_length < 1e-9
+
+
+def test_random_boxes_world_that_wound_its_cable_home_finishes():
+    run = run_ideal(random_world(1031, "boxes"), "tc")
+    rep = run.report
+    assert rep["coverage"] == 1.0 and rep["returned_to_base"] and rep["cable_crossings"] == 0

@@ -150,12 +150,12 @@ def _too_close(cab, p: Point, clearance: float) -> bool:
                 continue
             t = (ln - clearance) / ln
             b = (a[0] + t * (b[0] - a[0]), a[1] + t * (b[1] - a[1]))
-        if _seg_dist(p, a, b) < clearance:
+        if seg_dist(p, a, b) < clearance:
             return True
     return False
 
 
-def _seg_dist(p: Point, a: Point, b: Point) -> float:
+def seg_dist(p: Point, a: Point, b: Point) -> float:
     vx, vy = b[0] - a[0], b[1] - a[1]
     vv = vx * vx + vy * vy
     t = 0.0 if vv == 0 else max(0.0, min(1.0, ((p[0] - a[0]) * vx + (p[1] - a[1]) * vy) / vv))

@@ -35,7 +35,7 @@ import numpy as np
 from tc_robot.core.grid import COVERED, FREE, NEIGHBOURS, OBSTACLE, UNKNOWN, KnownGrid
 from tc_robot.core.planner import events as ev
 from tc_robot.core.planner.base import Action
-from tc_robot.core.planner.paths import bfs, check_path, shortest_path
+from tc_robot.core.planner.paths import bfs, check_path, seg_dist, shortest_path
 
 Cell = tuple[int, int]
 Point = tuple[float, float]
@@ -104,6 +104,9 @@ class TCPlanner:
         self._arrivals = 0
         self._stale = False
         self._saddle_edges: dict[tuple[Cell, Cell], None] = {}
+        # Steps between covered cells the robot was stopped on (a sliver of an off-grid obstacle
+        # between them, or a door that closed): covered stays covered, but no route uses them.
+        self._no_way: set[tuple[Cell, Cell]] = set()
         self._virtual = True  # whether paths respect saddle lines (off for a fallback search)
         self._started = False
         self._sensed_base = False
@@ -161,6 +164,8 @@ class TCPlanner:
             self._forget(b)
             self._cable_dirty = True
             self._update(self.cell, [], False)
+        else:
+            self._no_way.add((min(self.cell, b), max(self.cell, b)))
         return self.events[mark:]
 
     def next_action(self) -> Action | None:
@@ -400,7 +405,7 @@ class TCPlanner:
             return
         # The corridor whose entry is nearest is continued: entering it costs the least, and the
         # others are covered later from the split cell (LIFO: the nearest alternate first).
-        dist = bfs(self.cell, self._covered)
+        dist = bfs(self.cell, self._covered, self._step_ok)
 
         def entry(comp: list[Cell]) -> tuple:
             best = min(self._steps_to(c, dist) for c in comp)
@@ -570,10 +575,16 @@ class TCPlanner:
         return sorted((int(i) + lo[0], int(j) + lo[1]) for i, j in zip(ii, jj, strict=True))
 
     def _edge_ok(self, a: Cell, b: Cell) -> bool:
-        """A step is allowed unless it crosses a saddle line (a virtual boundary)."""
+        """A step is allowed unless it crosses a saddle line (a virtual boundary) or is no way."""
+        if not self._step_ok(a, b):
+            return False
         if not self.virtual_hard or not self._virtual or not self._saddle_edges:
             return True
         return (min(a, b), max(a, b)) not in self._saddle_edges
+
+    def _step_ok(self, a: Cell, b: Cell) -> bool:
+        """A step is allowed unless the robot was stopped on it (`on_blocked` of a covered cell)."""
+        return not self._no_way or (min(a, b), max(a, b)) not in self._no_way
 
     def _across_saddle(self, p: Cell, q: Cell) -> bool:
         if self._theta is None:
@@ -634,7 +645,7 @@ class TCPlanner:
         starts: list[tuple[tuple[Cell, ...], Cell]] = [((), self.cell), *self._along_cable()]
         legs, here = starts[-1]
         if here != (0, 0):
-            home = shortest_path(here, (0, 0), self._covered)
+            home = shortest_path(here, (0, 0), self._covered, edge_ok=self._step_ok)
             if home is not None:
                 starts.append((legs + home, (0, 0)))
         options: list[tuple[int, int, tuple[Cell, ...], tuple[Cell, ...]]] = []
@@ -681,7 +692,7 @@ class TCPlanner:
             a_cell = self._anchor_cell(anchors, a)
             if a_cell is None or a_cell == here:
                 continue
-            leg = shortest_path(here, a_cell, self._covered, line=(here, a_cell))
+            leg = shortest_path(here, a_cell, self._covered, line=(here, a_cell), edge_ok=self._step_ok)
             if leg is None:
                 return None
             retreat.extend(leg)
@@ -833,30 +844,88 @@ class TCPlanner:
     def _along_cable(self) -> list[tuple[tuple[Cell, ...], Cell]]:
         """Back along the cable, anchor by anchor (the last wrap corner first): for each, the cells
         from here to that anchor's cell through covered cells, and that cell."""
-        anchors = self.cable_points()[1:-1]
+        pts = self.cable_points()
+        anchors = pts[1:-1]
         legs: list[Cell] = []
         here = self.cell
+        cab = self.cable.copy() if self.cable is not None else None
+        prefix = [0.0]
+        for a, b in zip(pts[:-1], pts[1:], strict=True):
+            prefix.append(prefix[-1] + math.dist(a, b))
         out: list[tuple[tuple[Cell, ...], Cell]] = []
         for k in range(len(anchors) - 1, -1, -1):
             a_cell = self._anchor_cell(anchors, k)
             if a_cell is None or a_cell == here:
                 continue
-            leg = shortest_path(here, a_cell, self._covered)
-            if leg is None:
+            expect = prefix[k + 1] + math.dist(anchors[k], self._center(a_cell))
+            got = self._cable_leg(cab, here, a_cell, (anchors[k], pts[k + 2]), expect)
+            if got is None:
                 continue
+            leg, cab = got
             legs.extend(leg)
             here = a_cell
             out.append((tuple(legs), here))
         return out
 
+    def _cable_leg(self, cab, here: Cell, goal: Cell, seg: tuple[Point, Point], expect: float):
+        """(cells here -> goal retracing the cable segment seg, the cable copy after them), or None.
+
+        The fewest-steps path may pass an obstacle on the other side from the cable (equal steps
+        either side of a block): that winds the cable instead of unwinding it, and a retreat home
+        along it never gets the cable back. So the leg is tried on a copy of the cable (no
+        crossing, no longer than `expect` on arrival); failing that, the path is kept to covered
+        cells next to the segment (within about a cell), and as a last resort the fewest-steps
+        path is taken unchecked.
+        """
+        line = (self._cell_coords(seg[0]), self._cell_coords(seg[1]))
+        first = shortest_path(here, goal, self._covered, line=line, edge_ok=self._step_ok)
+        if cab is None:
+            return None if first is None else (first, None)
+        tries = [first]
+        for r in (1.0, 1.45):
+            reach = r * self.D
+
+            def near(c: Cell, reach=reach) -> bool:
+                return self._covered(c) and seg_dist(self._center(c), seg[0], seg[1]) <= reach
+
+            tries.append(shortest_path(here, goal, near, line=line, edge_ok=self._step_ok))
+        tol = 0.1 * self.D
+        for leg in tries:
+            if leg is None:
+                continue
+            c2 = cab.copy()
+            if any(c2.move_to(self._center(c)).crossed for c in leg):
+                continue
+            if c2.length() <= expect + tol:
+                return leg, c2
+        if first is None:
+            return None
+        c2 = cab.copy()
+        for c in first:
+            c2.move_to(self._center(c))
+        return first, c2
+
+    def _cell_coords(self, p: Point) -> tuple[float, float]:
+        """A point in (fractional) planner cell coordinates (cell centres are integers)."""
+        bx, by = self.grid.base
+        return ((p[0] - bx) / self.D, (p[1] - by) / self.D)
+
     def _home_path(self) -> tuple[Cell, ...] | None:
         """Back along the cable: through its anchors in reverse order, then to S."""
         along = self._along_cable()
         legs, here = along[-1] if along else ((), self.cell)
-        leg = shortest_path(here, (0, 0), self._covered)
-        if leg is None:
+        if here == (0, 0):
+            return legs
+        cab = self.cable.copy() if self.cable is not None else None
+        if cab is not None:
+            for c in legs:
+                cab.move_to(self._center(c))
+        pts = self.cable_points()
+        first = pts[1] if len(pts) > 2 else pts[-1]
+        got = self._cable_leg(cab, here, (0, 0), (self.grid.base, first), 0.0)
+        if got is None:
             return None
-        return legs + leg
+        return legs + got[0]
 
     def _final_phase(self) -> Action | None:
         """O has no cell left to try: pick up stragglers, retry deferred cells from S, go home."""
