@@ -268,3 +268,37 @@ def test_wrap_nis_tells_a_cable_that_has_reached_its_corner_from_one_that_has_no
     bearing = math.atan2(anchor[1] - p[1], anchor[0] - p[0])
     wrapped, straight = loc.wrap_nis(payout, bearing, pts, var)
     assert (wrapped < straight) == really_wrapped
+
+
+def test_a_corner_whose_readings_keep_failing_the_gate_is_reseeded_not_the_pose():
+    # The state's corner is held tight where the real cable does not wrap (the model wrapped a
+    # different corner of the real obstacle): the readings are gated out one after another. After
+    # a few, the corner is re-seeded wide and the readings move it to the real corner, while
+    # the pose stays where odometry and the earlier fixes put it.
+    rng = np.random.default_rng(7)
+    base, model_corner, true_corner = (0.0, 0.0), (1.0, 1.0), (0.75, 0.8)
+    cal = Calibration(sigma_payout_m=0.004, sigma_bearing_rad=0.012, k_dist=1e-4, k_rot=2e-4, k_slip=1e-4)
+    truth = (1.3, 0.6, math.pi / 2)
+    loc = Localizer(PROFILE, cal, truth[:2], theta0=truth[2], sigma_xy0=0.003, sigma_theta0=0.005)
+    params = om.OdometryParams("encoders", MPC, 0.235, 0.235)
+    left = right = 0
+    loc.on_odometry(enc(left, right), 0.0)
+    prefix = math.hypot(*true_corner)
+    worst = 0.0
+    for k in range(1, 600):
+        dl, dr = 18, 26
+        left, right = left + dl, right + dr
+        truth = om.arc_step(truth, om.increment_from_counts(dl, dr, params))
+        loc.on_odometry(enc(left, right), k * 0.015)
+        dx, dy = true_corner[0] - truth[0], true_corner[1] - truth[1]
+        payout = prefix + math.hypot(dx, dy) + rng.normal(0, 0.002)
+        bearing = om.wrap_angle(math.atan2(dy, dx) - truth[2] + rng.normal(0, math.radians(0.5)))
+        corners, extra = loc.track_corners([base, model_corner], 0.01)
+        loc.on_payout(payout, corners, k * 0.015, extra_var=extra)
+        loc.on_bearing(bearing, corners[-1], k * 0.015)
+        worst = max(worst, math.hypot(loc.pose[0] - truth[0], loc.pose[1] - truth[1]))
+    assert loc.corner_reseeds >= 1
+    (cx, cy), _ = loc.corner_estimate
+    assert math.hypot(cx - true_corner[0], cy - true_corner[1]) < 0.03
+    assert math.hypot(loc.pose[0] - truth[0], loc.pose[1] - truth[1]) < 0.04
+    assert worst < 0.05  # held tight to the wrong corner instead, the pose strays 7 cm

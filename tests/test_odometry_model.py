@@ -120,3 +120,15 @@ def test_noise_grows_with_motion_not_time():
     assert spin[2, 2] == pytest.approx(P2.k_rot)
     assert spin[0, 0] == pytest.approx(0.0)
     assert np.allclose(q1, q1.T)
+
+
+def test_predict_terms_is_bit_identical_to_the_separate_functions():
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        pose = (float(rng.normal()), float(rng.normal()), float(rng.uniform(-math.pi, math.pi)))
+        scale = 10.0 ** rng.integers(-7, 0)  # tiny turns take the series branch of the chord
+        inc = om.Increment(float(rng.normal()) * 0.05, float(rng.normal()) * scale)
+        moved, F, Q = om.predict_terms(pose, inc, P2)
+        assert moved == om.arc_step(pose, inc)
+        assert np.array_equal(F, om.jacobian_state(pose, inc))
+        assert np.array_equal(Q, om.process_noise(pose, inc, P2))

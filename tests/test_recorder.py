@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import errno
+import io
 import json
 import logging
+import random
 import signal
 import subprocess
 import sys
@@ -15,10 +17,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 from mcap.reader import make_reader
+from mcap.well_known import MessageEncoding, SchemaEncoding
+from mcap.writer import CompressionType, Writer
 
 from tc_robot.core import foxglove as fg
 from tc_robot.shell.logread import is_finished, read_log, read_metadata, recover, scan
-from tc_robot.shell.recorder import TOPIC_SCHEMAS, FlightRecorder, schema_for
+from tc_robot.shell.recorder import TOPIC_SCHEMAS, FlightRecorder, _jsonable, _Writer, encode_json, schema_for
 
 # --------------------------------------------------------------------------------------------
 # Foxglove builders
@@ -115,6 +119,51 @@ def test_round_trip_schemas_metadata_and_order(tmp_path: Path):
     for m in msgs:
         schema = json.loads(by_topic[m.topic].data)
         assert fg.validate(m.payload, schema) == [], m.topic
+
+
+def test_fast_writer_writes_the_same_file_as_mcap_writer():
+    def build(cls) -> bytes:
+        f = io.BytesIO()
+        w = cls(f, chunk_size=2048, compression=CompressionType.ZSTD)
+        w.start(profile="", library="test")
+        sid = w.register_schema("s", SchemaEncoding.JSONSchema, b"{}")
+        chs = [w.register_channel(f"/c{i}", MessageEncoding.JSON, sid) for i in range(3)]
+        rnd = random.Random(3)
+        for i in range(3000):
+            t = rnd.randint(0, 10**12)  # out of order too: the start/end times must match
+            w.add_message(chs[i % 3], t, rnd.randbytes(rnd.randint(0, 300)), t)
+            if i % 701 == 0:
+                w.flush()
+        w.finish()
+        return f.getvalue()
+
+    assert build(_Writer) == build(Writer)
+
+
+def test_encode_json_matches_json_dumps():
+    payloads = [
+        {
+            "t": 0.1 + 0.2,
+            "a": [1, 2.5, None, True],
+            "s": '\u00e9"\n',
+            "b": {"x": np.float64(0.1), "y": np.arange(3)},
+        },
+        {"t": 1.0, "tuple": (1, 2), "bytes": b"\x00\x01", "set": {3, 1, 2}, "n": np.int64(5), 7: "int key"},
+    ]
+    for p in payloads:
+        assert (
+            encode_json(p)
+            == json.dumps(p, separators=(",", ":"), allow_nan=False, default=_jsonable).encode()
+        )
+    # NaN and inf become null, at any depth; a cycle still fails
+    assert encode_json({"t": float("nan"), "v": [float("inf"), {"w": np.array([1.0, np.nan])}]}) == (
+        b'{"t":null,"v":[null,{"w":[1.0,null]}]}'
+    )
+    cyclic: dict = {"t": 1.0}
+    cyclic["self"] = cyclic
+    with pytest.raises((ValueError, RecursionError)):
+        encode_json(cyclic)
+    assert encode_json({"t": 2.0}) == b'{"t":2.0}'  # and the encoder still works after a failure
 
 
 def test_topic_table_is_complete():

@@ -51,6 +51,7 @@ WALL_FIX_MAX_M = 0.08  # a wall fix that would move the estimate further than th
 WALL_EDGE_TOL_M = 0.01  # a first sighting this close to the cell edge puts the wall on the edge
 STALL_S = 1.5  # wheels driven this long without odometry motion: blocked
 STUCK_BUMPS = 8  # bumps without reaching another cell: abandon coverage, go home
+GRAZES_PER_MOVE = 3  # the same move grazing a known wall this often: that way is blocked
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
 STATUS_PERIOD_S = 1.0
 GRID_PERIOD_S = 1.0
@@ -142,6 +143,8 @@ class Controller:
         self._bumps_here = 0
         self._bump_move: tuple[Cell, Cell | None] | None = None
         self._move_bumps = 0
+        self._graze_move: tuple[Cell, Cell | None] | None = None
+        self._move_grazes = 0
         self._backoff_since: float | None = None
         self._stall_ref: tuple[float, float, float, float] | None = None
         self._after_backoff = "next"  # after a back-off: "next" action, "return" to centre, "sense"
@@ -715,7 +718,12 @@ class Controller:
             self._reverse("sense")
             return out
         move = (self.cell, nxt)
-        if not grazed:  # a graze of a known wall says nothing about the cell ahead
+        # A graze of a known wall says nothing about the cell ahead, once; the same move grazing
+        # again and again does: the wall reaches into the way (furniture off its cell edge).
+        if grazed:
+            self._move_grazes = self._move_grazes + 1 if move == self._graze_move else 1
+            self._graze_move = move
+        else:
             self._move_bumps = self._move_bumps + 1 if move == self._bump_move else 1
             self._bump_move = move
         # The same move bumped twice: whatever the bumper's side, the body does not fit into that
@@ -723,8 +731,10 @@ class Controller:
         if (
             nxt is not None
             and nxt != self.cell
-            and not grazed
-            and ((hit is not None and hit == nxt) or self._move_bumps >= 2)
+            and (
+                (not grazed and ((hit is not None and hit == nxt) or self._move_bumps >= 2))
+                or (grazed and self._move_grazes >= GRAZES_PER_MOVE)
+            )
         ):
             self._log(t, 3, f"bump moving from {self.cell} to {nxt}: marked blocked, backing off, replanning")
             self.planner.on_blocked(self.cell, nxt)

@@ -47,6 +47,11 @@ PKT_DISTANCE, PKT_ANGLE, PKT_LEFT_ENC, PKT_RIGHT_ENC = 19, 20, 43, 44
 # cell and the real cable still runs straight (or the reverse), the best-fitting "corner" moves.
 CORNER_WALK_M2_PER_M = 0.02**2
 CORNER_KEY_DIGITS = 6
+# A corner in the state whose readings are gated out this many times in a row is not where it was
+# thought (the model wrapped a different corner of the real obstacle, or learnt the wrong one):
+# it is re-seeded this wide, so the cable moves it rather than the pose.
+CORNER_RESEED_AFTER = 10
+CORNER_RESEED_SIGMA_M = 0.25
 
 # Below this range from the last corner the payout/bearing Jacobians blow up (the cone tip of
 # |p - c|): skip such updates rather than fuse a linearisation that is wrong.
@@ -173,6 +178,8 @@ class Localizer:
             "rejected_wall": 0,
         }
         self._consecutive_rejected_payout = 0
+        self._corner_rejects = 0
+        self.corner_reseeds = 0
         self.t_last: float | None = None
         # The wrap corner held in x[3:5] (its key), and the ones that left the state.
         self._corner: tuple[float, float] | None = None
@@ -192,10 +199,10 @@ class Localizer:
         if inc.ds == 0.0 and inc.dtheta == 0.0:
             return
         x = self._ekf.x
-        pose = (x[0], x[1], x[2])
-        F = om.jacobian_state(pose, inc)
-        Q = om.process_noise(pose, inc, self.params)
-        x_new = np.array(om.arc_step(pose, inc))
+        # As Python floats: the same IEEE arithmetic as on numpy scalars, several times faster.
+        pose = (float(x[0]), float(x[1]), float(x[2]))
+        moved, F, Q = om.predict_terms(pose, inc, self.params)
+        x_new = np.array(moved)
         if len(x) > 3:  # the corner does not move with the robot
             F, Q = _pad(F, len(x), eye=True), _pad(Q, len(x))
             Q[3, 3] = Q[4, 4] = CORNER_WALK_M2_PER_M * abs(inc.ds)
@@ -255,6 +262,7 @@ class Localizer:
     def _swap_corner(self, key: tuple[float, float] | None, prior: Point, sigma_m: float) -> None:
         x, P = self._stash_corner()
         self._corner = key
+        self._corner_rejects = 0
         if key is not None:
             mean, cov = self._corner_store.get(key, (np.asarray(prior, dtype=float), np.eye(2) * sigma_m**2))
             # Cross-covariances with the pose are not kept across a swap (slightly optimistic).
@@ -384,14 +392,31 @@ class Localizer:
         d2 = y * y / S  # yᵀ S⁻¹ y; for dim_z = 1 the solve is a division
         sigma = math.sqrt(S)
         self._nis_last, self._innovation_last = d2, y
+        via_corner = self._corner is not None and (H[3] != 0.0 or H[4] != 0.0)
         if d2 > self._gate2:
             self._counts[f"rejected_{kind}"] += 1
+            if via_corner:
+                self._corner_rejected()
             return UpdateResult(kind, False, y, d2, sigma, "gated")
+        if via_corner:
+            self._corner_rejects = 0
         self._ekf.update(np.array([z]), np.array([hx]), H.reshape(1, -1), R, np.array([y]))
         x = self._ekf.x
         x[2] = om.wrap_angle(x[2])  # filterpy has no state_add: wrap the heading ourselves
         self._counts[f"accepted_{kind}"] += 1
         return UpdateResult(kind, True, y, d2, sigma)
+
+    def _corner_rejected(self) -> None:
+        self._corner_rejects += 1
+        if self._corner_rejects < CORNER_RESEED_AFTER:
+            return
+        self._corner_rejects = 0
+        self.corner_reseeds += 1
+        P = self._ekf.P.copy()
+        P[3:5, :] = 0.0
+        P[:, 3:5] = 0.0
+        P[3, 3] = P[4, 4] = CORNER_RESEED_SIGMA_M**2
+        self._ekf.set_state(self._ekf.x.copy(), P)
 
     # --- outputs ------------------------------------------------------------------------------
     @property

@@ -70,4 +70,6 @@ class EkfAdapter:
 
 def _symmetric(P: np.ndarray) -> np.ndarray:
     # Round-off makes P drift asymmetric over thousands of steps; keep it exactly symmetric.
-    return 0.5 * (P + P.T)
+    S = P + P.T
+    S *= 0.5  # in place: the same product as 0.5 * (P + P.T), one array fewer
+    return S

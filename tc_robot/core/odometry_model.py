@@ -116,3 +116,29 @@ def process_noise(pose: Pose, inc: Increment, p: OdometryParams) -> np.ndarray:
     G = jacobian_increment(pose, inc)
     vds, vdth = increment_noise(inc, p)
     return (G * np.array([vds, vdth])) @ G.T
+
+
+def predict_terms(pose: Pose, inc: Increment, p: OdometryParams) -> tuple[Pose, np.ndarray, np.ndarray]:
+    """(arc_step, jacobian_state, process_noise) in one pass, with the same arithmetic as each.
+
+    The EKF needs all three every stream frame; apart they compute the chord and the heading's
+    sine and cosine three times over.
+    """
+    x, y, th = pose
+    dtheta, ds = inc.dtheta, inc.ds
+    c, dc = _chord(dtheta)
+    phi = th + 0.5 * dtheta
+    cp, sp = math.cos(phi), math.sin(phi)
+    cds = c * ds
+    moved = (x + cds * cp, y + cds * sp, wrap_angle(th + dtheta))
+    F = np.array([[1.0, 0.0, -cds * sp], [0.0, 1.0, cds * cp], [0.0, 0.0, 1.0]])
+    G = np.array(
+        [
+            [c * cp, ds * (dc * cp - 0.5 * c * sp)],
+            [c * sp, ds * (dc * sp + 0.5 * c * cp)],
+            [0.0, 1.0],
+        ]
+    )
+    vds, vdth = increment_noise(inc, p)
+    Q = (G * np.array([vds, vdth])) @ G.T
+    return moved, F, Q

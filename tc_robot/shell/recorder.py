@@ -14,11 +14,14 @@ stopping the wheels. Failures are counted in ``stats.dropped`` and logged (rate-
 from __future__ import annotations
 
 import base64
+import binascii
 import fcntl
+import itertools
 import json
 import logging
 import math
 import os
+import struct
 import threading
 import time
 from collections.abc import Callable
@@ -27,6 +30,9 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any, Literal
 
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import MessageIndex
 from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import Writer
 
@@ -186,12 +192,103 @@ def _finite(o: Any) -> Any:
     return o
 
 
+def _compact_encoder() -> Callable[[Any, int], list[str]]:
+    """The chunks of json.dumps(o, separators=(",", ":"), allow_nan=False, default=_jsonable).
+
+    json.dumps builds a new encoder on every call, a third of the cost of a small message; this
+    one is built once. The C encoder is reused without circular-reference markers (a marker
+    table would keep stale entries after a NaN aborts an encoding); the core's payloads are
+    trees, and a cycle still fails (as a RecursionError, so write() drops it as before)."""
+    c_make = getattr(json.encoder, "c_make_encoder", None)
+    c_strings = getattr(json.encoder, "c_encode_basestring_ascii", None)
+    if c_make is None or c_strings is None:  # no C accelerator: the Python encoder, built once
+        encode = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=_jsonable).encode
+        return lambda o, _level: [encode(o)]
+    # (markers, default, string encoder, indent, key sep, item sep, sort_keys, skipkeys, allow_nan)
+    return c_make(None, _jsonable, c_strings, None, ":", ",", False, False, False)
+
+
+_encode_chunks = _compact_encoder()
+
+
 def encode_json(payload: dict[str, Any]) -> bytes:
     try:
-        s = json.dumps(payload, separators=(",", ":"), allow_nan=False, default=_jsonable)
+        chunks = _encode_chunks(payload, 0)
     except ValueError:
-        s = json.dumps(_finite(payload), separators=(",", ":"), allow_nan=False, default=_jsonable)
-    return s.encode()
+        chunks = _encode_chunks(_finite(payload), 0)
+    return "".join(chunks).encode()
+
+
+# ---------------------------------------------------------------------------------------------
+# MCAP writing
+
+_MESSAGE_HEAD = struct.Struct("<BQHIQQ")  # opcode, record length, channel, sequence, log/publish time
+_MESSAGE_HEAD_BODY = _MESSAGE_HEAD.size - 9  # the record length counts what follows opcode+length
+
+
+class _MessageIndex(MessageIndex):
+    """A chunk's index of one channel, written with one pack for all its (time, offset) pairs."""
+
+    def write(self, stream: RecordBuilder) -> None:
+        n = len(self.records)
+        stream.start_record(Opcode.MESSAGE_INDEX)
+        stream.write2(self.channel_id)
+        stream.write4(16 * n)
+        stream.write(struct.pack(f"<{2 * n}Q", *itertools.chain.from_iterable(self.records)))
+        stream.finish_record()
+
+
+class _Writer(Writer):
+    """mcap's Writer with a leaner add_message: the same bytes in about a third of the time.
+
+    mcap's generic path (a Message dataclass, six small writes and a seek back per record) was a
+    fifth of a simulated run's time. This one packs the record header in one call and keeps the
+    same statistics, chunk times and message index. It uses the Writer's private state, so it
+    falls back to the stock add_message if that state is not there (another mcap version);
+    tests/test_recorder.py checks that both write the same file.
+    """
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self._stats = getattr(self, "_Writer__statistics", None)
+        self._chunk = getattr(self, "_Writer__chunk_builder", None)
+        self._chunk_size = getattr(self, "_Writer__chunk_size", None)
+        self._finish_chunk = getattr(self, "_Writer__finalize_chunk", None)
+        private = (self._stats, self._chunk, self._chunk_size, self._finish_chunk)
+        chunk_state = ("record_writer", "message_indices", "num_messages", "message_start_time")
+        if None in private or not all(hasattr(self._chunk, a) for a in chunk_state):
+            self.add_message = super().add_message
+
+    def add_message(
+        self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
+    ) -> None:
+        st, cb = self._stats, self._chunk
+        if st.message_count == 0 or log_time < st.message_start_time:
+            st.message_start_time = log_time
+        if log_time > st.message_end_time:
+            st.message_end_time = log_time
+        st.channel_message_counts[channel_id] += 1
+        st.message_count += 1
+        if cb.num_messages == 0 or log_time < cb.message_start_time:
+            cb.message_start_time = log_time
+        if log_time > cb.message_end_time:
+            cb.message_end_time = log_time
+        index = cb.message_indices.get(channel_id)
+        if index is None:
+            index = cb.message_indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
+        rw = cb.record_writer
+        offset = rw.count
+        index.records.append((log_time, offset))
+        cb.num_messages += 1
+        record = (
+            _MESSAGE_HEAD.pack(
+                Opcode.MESSAGE, _MESSAGE_HEAD_BODY + len(data), channel_id, sequence, log_time, publish_time
+            )
+            + data
+        )
+        rw.write(record)
+        if offset + len(record) > self._chunk_size:  # what mcap's __maybe_finalize_chunk tests
+            self._finish_chunk()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -299,7 +396,7 @@ class FlightRecorder:
             return
         try:
             # Built by hand: faster than json.dumps for the commonest message (every rx chunk).
-            b64 = base64.b64encode(bytes(data))
+            b64 = binascii.b2a_base64(bytes(data), newline=False)  # base64.b64encode, one call less
             ft = float(t)
             if not math.isfinite(ft):
                 raise ValueError(f"time {ft} is not finite")
@@ -424,7 +521,7 @@ class FlightRecorder:
         self._n = n
         try:
             fcntl.flock(f.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)  # keeps recover_dir() off it
-            w = Writer(f, chunk_size=self.chunk_size, compression=self._compression)
+            w = _Writer(f, chunk_size=self.chunk_size, compression=self._compression)
             w.start(profile="", library="tc-robot flight recorder")
             w.add_metadata("clock", self._clock_metadata())
             for name, values in self._metadata.items():
