@@ -11,9 +11,10 @@ import pytest
 from tc_robot.config import RunConfig
 from tc_robot.core.calibration import load_calibration
 from tc_robot.core.controller import Controller, stop_commands
-from tc_robot.core.grid import OBSTACLE
+from tc_robot.core.grid import COVERED, OBSTACLE
 from tc_robot.core.oi import commands as cmd
 from tc_robot.core.oi import packets as P
+from tc_robot.core.oi.frames import SensorFrame
 from tc_robot.core.oi.stream import encode_stream_frame
 from tc_robot.core.profiles import load_profile
 from tc_robot.core.tether_proto import TetherReading, encode_tether_line
@@ -241,3 +242,27 @@ def test_a_wall_off_its_cell_edge_is_remembered_where_seen_and_fixes_relative_to
     ctl._wall_fix(0.1, 3, seen, 0.01, "light")
     # (By the EKF's weights: the remembered place carries the first sighting's uncertainty.)
     assert 0.0 < ctl.localizer.pose[1] - ctl.base[1] < 0.018
+
+
+def test_a_move_that_keeps_grazing_a_known_wall_is_given_up_not_retried_until_the_abort():
+    # Driving east along a wall to the south, the front-right bumper touches it: a graze, the
+    # robot backs off and retries. Furniture poking over its cell edge grazes on every try; the
+    # third time the move is marked blocked (before: retried until the 8-bump stuck abort).
+    ctl = make_controller()
+    ctl.planner.start()
+    ctl.cell = (3, 0)
+    g = ctl.planner.grid
+    for c in ((2, 0), (3, 0), (4, 0)):
+        g.set_state(c, COVERED)
+    g.set_state((3, -1), OBSTACLE)
+    x0, y0 = ctl.base
+    ctl.localizer.reset((x0 + 3 * ctl.D, y0, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    right_bump = SensorFrame({7: 0b01})
+    blocked = []
+    for k in range(3):
+        ctl._path_cells = [(4, 0)]
+        ctl._on_bump(float(k), right_bump)
+        blocked.append(sum(e.kind == "blocked" for e in ctl.planner.events))
+    assert blocked == [0, 0, 1]
+    assert not ctl.state.aborting
+    assert not ctl.planner._step_ok((3, 0), (4, 0))  # covered stays covered, the step is no way
