@@ -145,6 +145,7 @@ class Controller:
         self._move_bumps = 0
         self._graze_move: tuple[Cell, Cell | None] | None = None
         self._move_grazes = 0
+        self._corner_reseeds = 0
         self._backoff_since: float | None = None
         self._stall_ref: tuple[float, float, float, float] | None = None
         self._after_backoff = "next"  # after a back-off: "next" action, "return" to centre, "sense"
@@ -877,6 +878,9 @@ class Controller:
             h = self.localizer.health
             if h.consecutive_rejected_payout in (10, 100, 1000):
                 self._log(t, 3, f"payout rejected {h.consecutive_rejected_payout} times in a row: snag?")
+        if loc.corner_reseeds != self._corner_reseeds:
+            self._corner_reseeds = loc.corner_reseeds
+            self._log(t, 2, "the cable's wrap corner is not where the map puts it: re-seeded")
         return []
 
     def _reel_worth_fusing(self, t: float) -> bool:
@@ -1019,6 +1023,7 @@ class Controller:
                     "nis": None if math.isnan(h.nis_last) else h.nis_last,
                     "accepted_payout": h.accepted_payout,
                     "rejected_total": h.rejected_payout + h.rejected_bearing,
+                    "corner_reseeds": h.corner_reseeds,
                 },
             )
             self._emit_grid(t)

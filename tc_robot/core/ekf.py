@@ -79,6 +79,7 @@ class Health:
     accepted_payout: int
     accepted_bearing: int
     consecutive_rejected_payout: int
+    corner_reseeds: int
     pose: tuple[float, float, float]
     cov: np.ndarray
 
@@ -450,6 +451,7 @@ class Localizer:
             accepted_payout=c["accepted_payout"],
             accepted_bearing=c["accepted_bearing"],
             consecutive_rejected_payout=self._consecutive_rejected_payout,
+            corner_reseeds=self.corner_reseeds,
             pose=self.pose,
             cov=self.cov,
         )

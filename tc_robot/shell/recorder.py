@@ -93,6 +93,7 @@ TC_SCHEMAS: dict[str, dict[str, Any]] = {
             "nis": {"type": ["number", "null"]},
             "gated": _BOOL,
             "rejected_total": _INT,
+            "corner_reseeds": _INT,
         },
         ["t", "x", "y", "theta", "cov"],
     ),
