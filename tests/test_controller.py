@@ -266,3 +266,16 @@ def test_a_move_that_keeps_grazing_a_known_wall_is_given_up_not_retried_until_th
     assert blocked == [0, 0, 1]
     assert not ctl.state.aborting
     assert not ctl.planner._step_ok((3, 0), (4, 0))  # covered stays covered, the step is no way
+
+
+def test_a_payout_a_cell_off_the_estimate_for_seconds_stops_the_robot_as_lost():
+    ctl = make_controller()
+    ctl.state.phase = "moving"
+    off = 1.2 * ctl.D
+    assert ctl._check_lost(0.0, off) == []
+    assert ctl._check_lost(3.0, 0.01) == []  # agreed again: the clock restarts
+    assert ctl._check_lost(4.0, -off) == []
+    assert ctl._check_lost(8.5, off) == []
+    out = ctl._check_lost(9.1, off)
+    assert out == stop_commands()
+    assert ctl.state.phase == "done" and ctl.state.reason == "aborted: lost"

@@ -52,6 +52,7 @@ WALL_EDGE_TOL_M = 0.01  # a first sighting this close to the cell edge puts the 
 STALL_S = 1.5  # wheels driven this long without odometry motion: blocked
 STUCK_BUMPS = 8  # bumps without reaching another cell: abandon coverage, go home
 GRAZES_PER_MOVE = 3  # the same move grazing a known wall this often: that way is blocked
+LOST_S = 5.0  # the payout off the estimate by a cell's width this long: lost, stop
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
 STATUS_PERIOD_S = 1.0
 GRID_PERIOD_S = 1.0
@@ -146,6 +147,7 @@ class Controller:
         self._graze_move: tuple[Cell, Cell | None] | None = None
         self._move_grazes = 0
         self._corner_reseeds = 0
+        self._lost_since: float | None = None
         self._backoff_since: float | None = None
         self._stall_ref: tuple[float, float, float, float] | None = None
         self._after_backoff = "next"  # after a back-off: "next" action, "return" to centre, "sense"
@@ -881,7 +883,31 @@ class Controller:
         if loc.corner_reseeds != self._corner_reseeds:
             self._corner_reseeds = loc.corner_reseeds
             self._log(t, 2, "the cable's wrap corner is not where the map puts it: re-seeded")
-        return []
+        return self._check_lost(t, res.innovation)
+
+    def _check_lost(self, t: float, innovation: float) -> list[bytes]:
+        """Stop when the reel and the estimate disagree by a cell's width for LOST_S on end.
+
+        Where the map's corners are off the real ones the payout is off by centimetres; by a
+        cell, the estimate is somewhere else: every move from here is planned in the wrong
+        place (over the real cable, into walls), so the robot stops and asks for a hand.
+        """
+        s = self.state
+        if math.isnan(innovation) or abs(innovation) < self.D or s.phase in ("done", "stopped"):
+            self._lost_since = None
+            return []
+        if self._lost_since is None:
+            self._lost_since = t
+        if t - self._lost_since < LOST_S:
+            return []
+        self._log(
+            t,
+            4,
+            f"lost: the reel's payout and the estimate disagree by {abs(innovation):.2f} m for"
+            f" {LOST_S:.0f} s; stopping, the robot needs a hand",
+        )
+        s.aborting = "lost"
+        return self._finish(t)
 
     def _reel_worth_fusing(self, t: float) -> bool:
         """Fuse a reel reading only after the robot moved (or now and then while it stands).
