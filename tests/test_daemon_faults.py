@@ -165,9 +165,14 @@ def test_robot_moved_during_a_short_outage_still_completes():
     assert rep["returned_to_base"] and rep["coverage"] >= 0.99 and not st["aborting"], (rep, st)
 
 
-def test_robot_moved_during_a_long_outage_still_completes():
+def test_robot_moved_during_a_long_outage_completes_or_stops_for_a_hand():
+    # 8 s blind at the last speed carries the robot (and its cable) round the obstacle. It finds
+    # its way back through known cells; where it then ends pinned it stops and says so. What it
+    # must never do is report a finished run away from S (it once did: no way home = "done").
     rep, st = _outage_run("unplug:at=32,for=8")
-    assert rep["returned_to_base"] and rep["coverage"] >= 0.99 and not st["aborting"], (rep, st)
+    assert rep["cable_crossings"] == 0 and rep["wheels_stopped"], rep
+    done = rep["returned_to_base"] and rep["coverage"] >= 0.99 and not st["aborting"]
+    assert done or (st["aborting"] and not rep["returned_to_base"]), (rep, st)
 
 
 def test_robot_gone_for_good_ends_the_run_with_exit_3(procs):

@@ -268,3 +268,20 @@ def test_random_boxes_world_that_wound_its_cable_home_finishes():
     run = run_ideal(random_world(1031, "boxes"), "tc")
     rep = run.report
     assert rep["coverage"] == 1.0 and rep["returned_to_base"] and rep["cable_crossings"] == 0
+
+
+def test_the_way_home_takes_a_no_way_step_when_there_is_no_other():
+    # A corridor S - (1,0) - (2,0): the step (1,0) -> S once bumped. Routes avoid it, but going
+    # home it is the only way, and the way the cable runs: try it again rather than give up.
+    p = make_planner("tc", (0.5, 0.5), 1.0, 10.0)
+    p.start()
+    for i in range(-1, 4):
+        for j in (-1, 0, 1):
+            p.grid.set_state((i, j), COVERED if j == 0 and 0 <= i <= 2 else OBSTACLE)
+    p._recompute_vbar()
+    p._rebuild_cable()
+    p.plan = [(1, 0), (2, 0)]
+    p._advance_to((2, 0))
+    p._no_way.add(((0, 0), (1, 0)))
+    assert p._direct_path((0, 0)) is None
+    assert p._home_path() == ((1, 0), (0, 0))

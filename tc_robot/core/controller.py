@@ -52,6 +52,7 @@ WALL_EDGE_TOL_M = 0.01  # a first sighting this close to the cell edge puts the 
 STALL_S = 1.5  # wheels driven this long without odometry motion: blocked
 STUCK_BUMPS = 8  # bumps without reaching another cell: abandon coverage, go home
 GRAZES_PER_MOVE = 3  # the same move grazing a known wall this often: that way is blocked
+HOME_PAYOUT_M = 0.1  # payout under this at the S cell: home with the cable retracted
 LOST_S = 5.0  # the payout off the estimate by a cell's width this long: lost, stop
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
 STATUS_PERIOD_S = 1.0
@@ -148,6 +149,8 @@ class Controller:
         self._move_grazes = 0
         self._corner_reseeds = 0
         self._lost_since: float | None = None
+        self._way_back_pending = False
+        self._backoff_legs = 1
         self._backoff_since: float | None = None
         self._stall_ref: tuple[float, float, float, float] | None = None
         self._after_backoff = "next"  # after a back-off: "next" action, "return" to centre, "sense"
@@ -283,6 +286,8 @@ class Controller:
         )
         dr0 = self.localizer.odometry_only_pose
         self.localizer.on_odometry(f.values, t)
+        if self._way_back_pending:
+            self._way_back()
         dr1 = self.localizer.odometry_only_pose
         if self._frame_t is not None and t > self._frame_t:
             dt = t - self._frame_t
@@ -403,11 +408,31 @@ class Controller:
             s.phase = "sensing"
             self._begin_sensing(t)
             return
-        # Go back to the centre of the cell we are in, then carry on with a fresh plan.
+        # Go back to the centre of the cell we are in, then carry on with a fresh plan. (The way
+        # back is chosen on the next frame, once the encoders have told how far we rolled.)
         self.action = None
         self._path_cells = []
         s.phase = "backoff"
         self.motion.follow([self._centre(self.cell)])
+        self._way_back_pending = True
+
+    def _way_back(self) -> None:
+        """After a blind spell: back to our cell through known cells, not straight across.
+
+        Rolled on at the last speed, the robot may be cells away, with an obstacle between.
+        """
+        self._way_back_pending = False
+        if self.state.phase != "backoff":
+            return
+        x, y, _ = self.localizer.pose
+        here = self.planner.grid.cell_of(x, y)
+        if here == self.cell:
+            return
+        g = self.planner.grid
+        path = shortest_path(here, self.cell, lambda c: g.state(c) in (COVERED, FREE))
+        if path:
+            self.motion.follow([self._centre(here), *(self._centre(c) for c in path)])
+            self._backoff_legs = 1 + len(path)  # time for each cell on the way
 
     def _check_battery(self, f: SensorFrame, t: float) -> list[bytes]:
         charge, cap = f.battery_charge_mah, f.battery_capacity_mah
@@ -547,6 +572,11 @@ class Controller:
             act = self.planner.next_action()
         self._planner_events(t)
         if act is None:
+            if not s.aborting and (self.cell != (0, 0) or s.payout_m > HOME_PAYOUT_M):
+                # The planner has no move left but the robot is not home: no way back was found.
+                # Do not report success; stop here and say so.
+                self._log(t, 4, f"no way home from {self.cell}: stopping; the robot needs a hand")
+                s.aborting = f"no way home from {self.cell}"
             return self._finish(t)
         self.action = act
         self._path_cells = list(act.path)
@@ -571,14 +601,17 @@ class Controller:
         if s.phase == "backoff":
             if self._backoff_since is None:
                 self._backoff_since = t
-            elif t - self._backoff_since > BACKOFF_TIMEOUT_S:
+            elif t - self._backoff_since > BACKOFF_TIMEOUT_S * self._backoff_legs:
                 # Pinned against something (the body stalls in contact): stop trying to reach
                 # the exact point; carry on from here.
                 self._log(
-                    t, 3, f"back-off did not finish in {BACKOFF_TIMEOUT_S:.0f} s: carrying on from here"
+                    t,
+                    3,
+                    f"back-off did not finish in {BACKOFF_TIMEOUT_S * self._backoff_legs:.0f} s:"
+                    " carrying on from here",
                 )
                 self.motion.cancel()
-                self._backoff_since = None
+                self._backoff_since, self._backoff_legs = None, 1
                 after, self._after_backoff = self._after_backoff, "next"
                 if after == "sense":
                     self._begin_sensing(t)
@@ -586,7 +619,7 @@ class Controller:
                 s.phase = "moving"
                 return self._wheels(t, (0, 0), "back-off timeout") + self._next_action(t)
         else:
-            self._backoff_since = None
+            self._backoff_since, self._backoff_legs = None, 1
         x, y, th = self.localizer.pose
         before = self.motion.passed
         wheels, arrived = self.motion.step(x, y, th)
@@ -604,6 +637,7 @@ class Controller:
         if arrived:
             out = self._wheels(t, (0, 0), "arrived")
             if s.phase == "backoff":
+                self._backoff_legs = 1
                 after, self._after_backoff = self._after_backoff, "next"
                 if after == "return":
                     self.motion.follow([self._centre(self.cell)])
@@ -849,7 +883,9 @@ class Controller:
             "/tether/reading",
             {"seq": r.seq, "payout_m": payout, "bearing_rad": bearing, "status": r.status},
         )
-        if not self._reel_worth_fusing(t):
+        if self.state.stalled or not self._reel_worth_fusing(t):
+            # (Blind, the estimate stands at the last frame while the robot may be rolling on: a
+            # reading from an unknown place is not fused against it; the encoders catch up.)
             return []
         x, y, _ = self.localizer.pose
         self.cable.move_to((x, y))
@@ -893,7 +929,9 @@ class Controller:
         place (over the real cable, into walls), so the robot stops and asks for a hand.
         """
         s = self.state
-        if math.isnan(innovation) or abs(innovation) < self.D or s.phase in ("done", "stopped"):
+        # Blind (no stream): the estimate waits for the encoders, which carry the motion across.
+        blind = s.stalled or s.phase in ("done", "stopped")
+        if blind or math.isnan(innovation) or abs(innovation) < self.D:
             self._lost_since = None
             return []
         if self._lost_since is None:

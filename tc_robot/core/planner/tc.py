@@ -911,7 +911,20 @@ class TCPlanner:
         return ((p[0] - bx) / self.D, (p[1] - by) / self.D)
 
     def _home_path(self) -> tuple[Cell, ...] | None:
-        """Back along the cable: through its anchors in reverse order, then to S."""
+        """Back along the cable: through its anchors in reverse order, then to S.
+
+        Steps marked no way are avoided, unless that leaves no way home: the cable runs where the
+        robot has been, so the way it came is worth another try before giving up."""
+        path = self._home_path_legs()
+        if path is None and self._no_way:
+            saved, self._no_way = self._no_way, set()
+            try:
+                path = self._home_path_legs()
+            finally:
+                self._no_way = saved
+        return path
+
+    def _home_path_legs(self) -> tuple[Cell, ...] | None:
         along = self._along_cable()
         legs, here = along[-1] if along else ((), self.cell)
         if here == (0, 0):
