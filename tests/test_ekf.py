@@ -193,11 +193,17 @@ def test_golden_numeric_run():
     np.testing.assert_allclose(loc.cov, GOLDEN_COV, rtol=1e-8, atol=1e-14)
 
 
-def _wrapped_run(track: bool) -> tuple[Localizer, tuple[float, float, float], tuple[float, float]]:
-    """The cable from S wraps an obstacle whose real corner is 9 cm off the cell corner the map
-    knows; the robot drives an arc round it. Payout and bearing come from the real corner."""
+def _wrapped_run(
+    track: bool,
+    true_corner: tuple[float, float] = (0.93, 0.95),
+    prior_sigma: float = 0.10,
+    steps: int = 900,
+) -> tuple[Localizer, tuple[float, float, float], tuple[float, float], float]:
+    """The cable from S wraps an obstacle whose real corner is off the cell corner (1, 1) the map
+    knows (by 9 cm by default); the robot drives an arc round it. Payout and bearing come from the
+    real corner. Returns the localizer, the true pose, the true corner and the worst position error."""
     rng = np.random.default_rng(7)
-    base, cell_corner, true_corner = (0.0, 0.0), (1.0, 1.0), (0.93, 0.95)
+    base, cell_corner = (0.0, 0.0), (1.0, 1.0)
     cal = Calibration(sigma_payout_m=0.004, sigma_bearing_rad=0.012, k_dist=1e-4, k_rot=2e-4, k_slip=1e-4)
     truth = (1.3, 0.6, math.pi / 2)
     loc = Localizer(PROFILE, cal, truth[:2], theta0=truth[2], sigma_xy0=0.003, sigma_theta0=0.005)
@@ -205,7 +211,8 @@ def _wrapped_run(track: bool) -> tuple[Localizer, tuple[float, float, float], tu
     left = right = 0
     loc.on_odometry(enc(left, right), 0.0)
     prefix = math.hypot(*true_corner)
-    for k in range(1, 900):
+    worst = 0.0
+    for k in range(1, steps):
         dl, dr = 18, 26  # a left-turning arc round the corner
         left, right = left + dl, right + dr
         truth = om.arc_step(truth, om.increment_from_counts(dl, dr, params))
@@ -216,20 +223,21 @@ def _wrapped_run(track: bool) -> tuple[Localizer, tuple[float, float, float], tu
         corners = [base, cell_corner]
         extra = 0.0
         if track:
-            corners, extra = loc.track_corners(corners, 0.10)
+            corners, extra = loc.track_corners(corners, prior_sigma)
         loc.on_payout(payout, corners, k * 0.015, extra_var=extra)
         loc.on_bearing(bearing, corners[-1], k * 0.015)
-    return loc, truth, true_corner
+        worst = max(worst, math.hypot(loc.pose[0] - truth[0], loc.pose[1] - truth[1]))
+    return loc, truth, true_corner, worst
 
 
 def test_a_wrap_corner_off_its_cell_corner_is_estimated_with_the_pose():
-    loc, truth, true_corner = _wrapped_run(track=True)
+    loc, truth, true_corner, _ = _wrapped_run(track=True)
     (cx, cy), P = loc.corner_estimate
     assert math.hypot(cx - true_corner[0], cy - true_corner[1]) < 0.02
     assert math.hypot(loc.pose[0] - truth[0], loc.pose[1] - truth[1]) < 0.02
     assert P.shape == (2, 2) and loc.cov.shape == (3, 3)
     # With the cell corner taken as exact, the same readings pull the estimate well off.
-    fixed, truth2, _ = _wrapped_run(track=False)
+    fixed, truth2, _, _ = _wrapped_run(track=False)
     assert math.hypot(fixed.pose[0] - truth2[0], fixed.pose[1] - truth2[1]) > 0.05
 
 
@@ -271,32 +279,11 @@ def test_wrap_nis_tells_a_cable_that_has_reached_its_corner_from_one_that_has_no
 
 
 def test_a_corner_whose_readings_keep_failing_the_gate_is_reseeded_not_the_pose():
-    # The state's corner is held tight where the real cable does not wrap (the model wrapped a
-    # different corner of the real obstacle): the readings are gated out one after another. After
-    # a few, the corner is re-seeded wide and the readings move it to the real corner, while
-    # the pose stays where odometry and the earlier fixes put it.
-    rng = np.random.default_rng(7)
-    base, model_corner, true_corner = (0.0, 0.0), (1.0, 1.0), (0.75, 0.8)
-    cal = Calibration(sigma_payout_m=0.004, sigma_bearing_rad=0.012, k_dist=1e-4, k_rot=2e-4, k_slip=1e-4)
-    truth = (1.3, 0.6, math.pi / 2)
-    loc = Localizer(PROFILE, cal, truth[:2], theta0=truth[2], sigma_xy0=0.003, sigma_theta0=0.005)
-    params = om.OdometryParams("encoders", MPC, 0.235, 0.235)
-    left = right = 0
-    loc.on_odometry(enc(left, right), 0.0)
-    prefix = math.hypot(*true_corner)
-    worst = 0.0
-    for k in range(1, 600):
-        dl, dr = 18, 26
-        left, right = left + dl, right + dr
-        truth = om.arc_step(truth, om.increment_from_counts(dl, dr, params))
-        loc.on_odometry(enc(left, right), k * 0.015)
-        dx, dy = true_corner[0] - truth[0], true_corner[1] - truth[1]
-        payout = prefix + math.hypot(dx, dy) + rng.normal(0, 0.002)
-        bearing = om.wrap_angle(math.atan2(dy, dx) - truth[2] + rng.normal(0, math.radians(0.5)))
-        corners, extra = loc.track_corners([base, model_corner], 0.01)
-        loc.on_payout(payout, corners, k * 0.015, extra_var=extra)
-        loc.on_bearing(bearing, corners[-1], k * 0.015)
-        worst = max(worst, math.hypot(loc.pose[0] - truth[0], loc.pose[1] - truth[1]))
+    # The state's corner is held tight (1 cm) where the real cable does not wrap (the model
+    # wrapped a different corner of the real obstacle, 30 cm away): the readings are gated out
+    # one after another. After a few, the corner is re-seeded wide and the readings move it to
+    # the real corner, while the pose stays where odometry and the earlier fixes put it.
+    loc, truth, true_corner, worst = _wrapped_run(True, true_corner=(0.75, 0.8), prior_sigma=0.01, steps=600)
     assert loc.corner_reseeds >= 1
     (cx, cy), _ = loc.corner_estimate
     assert math.hypot(cx - true_corner[0], cy - true_corner[1]) < 0.03

@@ -15,6 +15,22 @@ from tc_robot.world.random_worlds import random_world
 warnings.filterwarnings("ignore", category=RuntimeWarning)
 
 
+def _sensing(world):
+    """Perfect local sensing in `world`: a cell -> the states of its four neighbours."""
+    free = world.free_cells()
+    bc = world.base_cell
+
+    def sense(c):
+        out = {}
+        for dc, dr in NEIGHBOURS:
+            q = (c[0] + dc, c[1] + dr)
+            w = (bc[0] + q[0], bc[1] + q[1])
+            out[q] = FREE if world.in_grid(w) and free[w] else OBSTACLE
+        return out
+
+    return sense
+
+
 @pytest.fixture(scope="module")
 def fig6():
     world = load_world("paper-fig6")
@@ -123,18 +139,10 @@ def test_margin_keeps_the_cable_short():
 
 def test_actions_are_4_adjacent_paths_ending_at_target():
     world = load_world("paper-experiment")
-    free = world.free_cells()
-    bc = world.base_cell
     p = make_planner("tc", world.base, world.cell_size, world.cable_length)
     p.start()
 
-    def sense(c):
-        out = {}
-        for dc, dr in NEIGHBOURS:
-            q = (c[0] + dc, c[1] + dr)
-            w = (bc[0] + q[0], bc[1] + q[1])
-            out[q] = FREE if world.in_grid(w) and free[w] else OBSTACLE
-        return out
+    sense = _sensing(world)
 
     p.on_arrival((0, 0), sense((0, 0)))
     here = (0, 0)
@@ -159,17 +167,10 @@ def test_actions_are_4_adjacent_paths_ending_at_target():
 def test_bump_marks_the_cell_and_replans():
     world = load_world("small-room")
     free = world.free_cells()
-    bc = world.base_cell
     p = make_planner("tc", world.base, world.cell_size, world.cable_length)
     ghost = (2, 1)  # sensed free (a sensor miss), but the move into it bumps
 
-    def sense(c):
-        out = {}
-        for dc, dr in NEIGHBOURS:
-            q = (c[0] + dc, c[1] + dr)
-            w = (bc[0] + q[0], bc[1] + q[1])
-            out[q] = FREE if world.in_grid(w) and free[w] else OBSTACLE
-        return out
+    sense = _sensing(world)
 
     p.start()
     p.on_arrival((0, 0), sense((0, 0)))
@@ -199,16 +200,9 @@ def test_a_covered_cell_that_bumps_is_not_planned_through_again():
     # the daemon's stuck abort, seen in the cluttered world).
     world = load_world("small-room")
     free = world.free_cells()
-    bc = world.base_cell
     p = make_planner("tc", world.base, world.cell_size, world.cable_length)
 
-    def sense(c):
-        out = {}
-        for dc, dr in NEIGHBOURS:
-            q = (c[0] + dc, c[1] + dr)
-            w = (bc[0] + q[0], bc[1] + q[1])
-            out[q] = FREE if world.in_grid(w) and free[w] else OBSTACLE
-        return out
+    sense = _sensing(world)
 
     p.start()
     p.on_arrival((0, 0), sense((0, 0)))
@@ -285,3 +279,48 @@ def test_the_way_home_takes_a_no_way_step_when_there_is_no_other():
     p._no_way.add(((0, 0), (1, 0)))
     assert p._direct_path((0, 0)) is None
     assert p._home_path() == ((1, 0), (0, 0))
+
+
+DOOR = """
+name = "door"
+cell_size = 0.34
+cable_length = 4.08
+grid = '''
+.....
+.....
+##.##
+S....
+'''
+"""
+
+
+def test_a_bumped_door_that_is_the_only_way_home_is_tried_again(tmp_path):
+    # A bump on the step back through the only door (a noisy pose estimate in the full stack) made
+    # that step "no way"; the room beyond then had no way home and the planner declared the job done
+    # with the robot still in it. The step is tried again instead.
+    path = tmp_path / "door.toml"
+    path.write_text(DOOR)
+    world = load_world(path)
+    free = world.free_cells()
+    p = make_planner("tc", world.base, world.cell_size, world.cable_length)
+
+    sense = _sensing(world)
+
+    door = (2, 1)
+    p.start()
+    p.on_arrival((0, 0), sense((0, 0)))
+    here, bumps = (0, 0), 0
+    for _ in range(3000):
+        act = p.next_action()
+        if act is None:
+            break
+        for c in act.path:
+            if bumps == 0 and c == door and here[1] > door[1] and p.grid.state(door) == COVERED:
+                bumps += 1
+                p.on_blocked(here, c)
+                break
+            here = c
+            p.on_arrival(c, sense(c))
+    assert bumps == 1
+    assert here == (0, 0) and p.events[-1].kind == "done"
+    assert len(set(p.grid.cells_with(COVERED))) == int(np.sum(free))
