@@ -31,6 +31,29 @@ def _sensing(world):
     return sense
 
 
+def _drive(world, bumps_on):
+    """The planner on `world` with perfect motion and sensing, except that a step for which
+    `bumps_on(planner, here, cell, action)` is true bumps (on_blocked) instead of arriving.
+    Returns (planner, where the robot ended, how many bumps)."""
+    sense = _sensing(world)
+    p = make_planner("tc", world.base, world.cell_size, world.cable_length)
+    p.start()
+    p.on_arrival((0, 0), sense((0, 0)))
+    here, bumps = (0, 0), 0
+    for _ in range(3000):
+        act = p.next_action()
+        if act is None:
+            break
+        for c in act.path:
+            if bumps_on(p, here, c, act):
+                bumps += 1
+                p.on_blocked(here, c)
+                break
+            here = c
+            p.on_arrival(c, sense(c))
+    return p, here, bumps
+
+
 @pytest.fixture(scope="module")
 def fig6():
     world = load_world("paper-fig6")
@@ -166,32 +189,14 @@ def test_actions_are_4_adjacent_paths_ending_at_target():
 
 def test_bump_marks_the_cell_and_replans():
     world = load_world("small-room")
-    free = world.free_cells()
-    p = make_planner("tc", world.base, world.cell_size, world.cable_length)
     ghost = (2, 1)  # sensed free (a sensor miss), but the move into it bumps
-
-    sense = _sensing(world)
-
-    p.start()
-    p.on_arrival((0, 0), sense((0, 0)))
-    here, bumps = (0, 0), 0
-    for _ in range(3000):
-        act = p.next_action()
-        if act is None:
-            break
-        for c in act.path:
-            if c == ghost:
-                bumps += 1
-                p.on_blocked(here, c)
-                break
-            here = c
-            p.on_arrival(c, sense(c))
+    p, here, bumps = _drive(world, lambda p, here, c, act: c == ghost)
     assert bumps == 1
     assert p.grid.state(ghost) == OBSTACLE
     assert any(e.kind == "blocked" and e.blocked == ghost for e in p.events)
     assert here == (0, 0) and p.events[-1].kind == "done"
     covered = {c for c in p.grid.cells_with(COVERED)}
-    assert len(covered) >= int(np.sum(free)) * 0.9
+    assert len(covered) >= int(np.sum(world.free_cells())) * 0.9
 
 
 def test_a_covered_cell_that_bumps_is_not_planned_through_again():
@@ -199,32 +204,19 @@ def test_a_covered_cell_that_bumps_is_not_planned_through_again():
     # The cell stays covered (it was), but no later route takes that step (it was retried until
     # the daemon's stuck abort, seen in the cluttered world).
     world = load_world("small-room")
-    free = world.free_cells()
-    p = make_planner("tc", world.base, world.cell_size, world.cable_length)
+    wall = []
 
-    sense = _sensing(world)
+    def bumps_on(p, here, c, act):
+        step = (min(here, c), max(here, c))
+        if not wall and p.grid.state(c) == COVERED and act.kind == "travel":
+            wall.append(step)  # the first step back into a covered cell is the one that bumps
+        return bool(wall) and step == wall[0]
 
-    p.start()
-    p.on_arrival((0, 0), sense((0, 0)))
-    here, wall, bumps = (0, 0), None, 0
-    for _ in range(3000):
-        act = p.next_action()
-        if act is None:
-            break
-        for c in act.path:
-            step = (min(here, c), max(here, c))
-            if wall is None and p.grid.state(c) == COVERED and act.kind == "travel":
-                wall = step  # the first step back into a covered cell is the one that bumps
-            if step == wall:
-                bumps += 1
-                p.on_blocked(here, c)
-                assert p.grid.state(c) == COVERED
-                break
-            here = c
-            p.on_arrival(c, sense(c))
-    assert wall is not None and bumps == 1
+    p, here, bumps = _drive(world, bumps_on)
+    assert wall and bumps == 1
+    assert p.grid.state(max(wall[0])) == COVERED and p.grid.state(min(wall[0])) == COVERED
     assert here == (0, 0) and p.events[-1].kind == "done"
-    assert len(set(p.grid.cells_with(COVERED))) == int(np.sum(free))
+    assert len(set(p.grid.cells_with(COVERED))) == int(np.sum(world.free_cells()))
 
 
 def test_make_planner_errors():
@@ -301,26 +293,13 @@ def test_a_bumped_door_that_is_the_only_way_home_is_tried_again(tmp_path):
     path = tmp_path / "door.toml"
     path.write_text(DOOR)
     world = load_world(path)
-    free = world.free_cells()
-    p = make_planner("tc", world.base, world.cell_size, world.cable_length)
-
-    sense = _sensing(world)
-
     door = (2, 1)
-    p.start()
-    p.on_arrival((0, 0), sense((0, 0)))
-    here, bumps = (0, 0), 0
-    for _ in range(3000):
-        act = p.next_action()
-        if act is None:
-            break
-        for c in act.path:
-            if bumps == 0 and c == door and here[1] > door[1] and p.grid.state(door) == COVERED:
-                bumps += 1
-                p.on_blocked(here, c)
-                break
-            here = c
-            p.on_arrival(c, sense(c))
+
+    def bumps_on(p, here, c, act):
+        first = not any(e.kind == "blocked" for e in p.events)
+        return first and c == door and here[1] > door[1] and p.grid.state(door) == COVERED
+
+    p, here, bumps = _drive(world, bumps_on)
     assert bumps == 1
     assert here == (0, 0) and p.events[-1].kind == "done"
-    assert len(set(p.grid.cells_with(COVERED))) == int(np.sum(free))
+    assert len(set(p.grid.cells_with(COVERED))) == int(np.sum(world.free_cells()))
