@@ -13,10 +13,9 @@ paper's internal obstacle (step 3); its saddle line is where the winding angle o
 round it jumps by more than pi, and it is a virtual boundary for travel.
 
 Split cells: covering a cell that breaks the current corridor's frontier (its open and unreachable
-cells, 8-connected) into more pieces; the nearest piece is continued, the others stacked. A sub-list
-found in pieces when the next cell is chosen (S in a corridor, a V̄ update, a merge) is split there,
-at the robot's cell. Pieces that touch again merge. Next cell: the current sub-list's cells within
-one D of its lowest V̄ (a contour band), nearest by travel first (see `_candidates`).
+cells, 8-connected) into more pieces; the nearest piece is continued, the others stacked. Pieces
+that touch again merge. Next cell: the current sub-list's cells within one D of its lowest V̄ (a
+contour band), nearest by travel first (see `_candidates`).
 
 Every move is checked against the planner's own cable model: a Cable over every cell not known to be
 free (unknown cells count as blocked, so the model only lies in known free space and the true cable,
@@ -477,14 +476,6 @@ class TCPlanner:
                 self.stack.append(best[1])
         top = self.stack[-1]
         self._ncomp[top] = len(self._components(top))
-        if self.use_corridors and self._ncomp[top] > 1:
-            # The sub-list came apart with no split on arrival (S itself in a corridor, or a V̄
-            # update or a merge cut it): the robot's cell is the split cell. Each piece becomes a
-            # corridor covered in one go; left as one sub-list, the contour bands alternate between
-            # the pieces and every ring is a trip across from one to the other.
-            self._ncomp[top] = 1
-            self._detect_split(self.cell, top)
-            return self._current_corridor()
         if not any(self.label.get(c) == top and c not in self.deferred for c in self.open):
             return self._current_corridor()
         return top
@@ -848,16 +839,7 @@ class TCPlanner:
         if self.cell == (0, 0) and self.cable_length() < 1e-6:
             return None
         path = self._home_path()
-        if path is None and self._no_way:
-            self._reopen_no_way()
-            path = self._home_path()
         return None if path is None else self._retreat(path, "abort")
-
-    def _reopen_no_way(self) -> None:
-        """No way home avoids the steps the robot was stopped on: one of them is the only way out (a
-        door it bumped in under a noisy pose estimate), so they are all tried again, rather than
-        the job declared done with the robot still out (seen in the full stack: office, seed 1)."""
-        self._no_way.clear()
 
     def _along_cable(self) -> list[tuple[tuple[Cell, ...], Cell]]:
         """Back along the cable, anchor by anchor (the last wrap corner first): for each, the cells
@@ -978,9 +960,6 @@ class TCPlanner:
             if any(c in self.open for c in strays):
                 return None
         at_home = self.cell == (0, 0) and self.cable_length() < 1e-6
-        if not at_home and self._no_way and self._home_path() is None:
-            self._reopen_no_way()
-            return None
         if self.deferred:
             if not at_home:
                 path = self._home_path()
