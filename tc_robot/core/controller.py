@@ -929,9 +929,7 @@ class Controller:
         place (over the real cable, into walls), so the robot stops and asks for a hand.
         """
         s = self.state
-        # Blind (no stream): the estimate waits for the encoders, which carry the motion across.
-        blind = s.stalled or s.phase in ("done", "stopped")
-        if blind or math.isnan(innovation) or abs(innovation) < self.D:
+        if s.phase in ("done", "stopped") or math.isnan(innovation) or abs(innovation) < self.D:
             self._lost_since = None
             return []
         if self._lost_since is None:
