@@ -66,18 +66,7 @@ def color(c: Color) -> dict[str, float]:
 
 
 def pose_in_frame(t: float, x: float, y: float, theta: float, frame_id: str = "world") -> dict[str, Any]:
-    # timestamp(t) and pose(x, y, theta) written out: three poses are built per stream frame.
-    ns = max(0, int(round(t * 1e9)))
-    half = theta / 2.0
-    return {
-        "t": t,
-        "timestamp": {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000},
-        "frame_id": frame_id,
-        "pose": {
-            "position": {"x": float(x), "y": float(y), "z": 0.0},
-            "orientation": {"x": 0.0, "y": 0.0, "z": math.sin(half), "w": math.cos(half)},
-        },
-    }
+    return {"t": t, "timestamp": timestamp(t), "frame_id": frame_id, "pose": pose(x, y, theta)}
 
 
 def frame_transform(

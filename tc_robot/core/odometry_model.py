@@ -75,27 +75,25 @@ def _chord(dtheta: float) -> tuple[float, float]:
     return s / a, 0.5 * (a * c - s) / (a * a)
 
 
+def _arc(th: float, inc: Increment) -> tuple[float, float, float, float]:
+    """(c, dc/d(dθ), cos φ, sin φ) of a step from heading th, φ = th + dθ/2: what the motion,
+    its Jacobians and its noise are all made of."""
+    c, dc = _chord(inc.dtheta)
+    phi = th + 0.5 * inc.dtheta
+    return c, dc, math.cos(phi), math.sin(phi)
+
+
 def arc_step(pose: Pose, inc: Increment) -> Pose:
     x, y, th = pose
-    c, _ = _chord(inc.dtheta)
-    phi = th + 0.5 * inc.dtheta
-    return (x + c * inc.ds * math.cos(phi), y + c * inc.ds * math.sin(phi), wrap_angle(th + inc.dtheta))
+    c, _, cp, sp = _arc(th, inc)
+    return (x + c * inc.ds * cp, y + c * inc.ds * sp, wrap_angle(th + inc.dtheta))
 
 
-def jacobian_state(pose: Pose, inc: Increment) -> np.ndarray:
-    """F = ∂f/∂(x, y, θ)."""
-    c, _ = _chord(inc.dtheta)
-    phi = pose[2] + 0.5 * inc.dtheta
-    cds = c * inc.ds
-    return np.array([[1.0, 0.0, -cds * math.sin(phi)], [0.0, 1.0, cds * math.cos(phi)], [0.0, 0.0, 1.0]])
+def _state_jacobian(cds: float, cp: float, sp: float) -> np.ndarray:
+    return np.array([[1.0, 0.0, -cds * sp], [0.0, 1.0, cds * cp], [0.0, 0.0, 1.0]])
 
 
-def jacobian_increment(pose: Pose, inc: Increment) -> np.ndarray:
-    """G = ∂f/∂(ds, dθ)  (3x2)."""
-    c, dc = _chord(inc.dtheta)
-    phi = pose[2] + 0.5 * inc.dtheta
-    cp, sp = math.cos(phi), math.sin(phi)
-    ds = inc.ds
+def _increment_jacobian(c: float, dc: float, cp: float, sp: float, ds: float) -> np.ndarray:
     return np.array(
         [
             [c * cp, ds * (dc * cp - 0.5 * c * sp)],
@@ -105,17 +103,32 @@ def jacobian_increment(pose: Pose, inc: Increment) -> np.ndarray:
     )
 
 
+def jacobian_state(pose: Pose, inc: Increment) -> np.ndarray:
+    """F = ∂f/∂(x, y, θ)."""
+    c, _, cp, sp = _arc(pose[2], inc)
+    return _state_jacobian(c * inc.ds, cp, sp)
+
+
+def jacobian_increment(pose: Pose, inc: Increment) -> np.ndarray:
+    """G = ∂f/∂(ds, dθ)  (3x2)."""
+    c, dc, cp, sp = _arc(pose[2], inc)
+    return _increment_jacobian(c, dc, cp, sp, inc.ds)
+
+
 def increment_noise(inc: Increment, p: OdometryParams) -> tuple[float, float]:
     """(var ds, var dθ): zero when nothing moved, so a parked robot's covariance stays put."""
     ads = abs(inc.ds)
     return p.k_dist * ads, p.k_rot * abs(inc.dtheta) + p.k_slip * ads
 
 
-def process_noise(pose: Pose, inc: Increment, p: OdometryParams) -> np.ndarray:
-    """Q = G M Gᵀ with M = diag(var ds, var dθ)."""
-    G = jacobian_increment(pose, inc)
+def _noise(G: np.ndarray, inc: Increment, p: OdometryParams) -> np.ndarray:
     vds, vdth = increment_noise(inc, p)
     return (G * np.array([vds, vdth])) @ G.T
+
+
+def process_noise(pose: Pose, inc: Increment, p: OdometryParams) -> np.ndarray:
+    """Q = G M Gᵀ with M = diag(var ds, var dθ)."""
+    return _noise(jacobian_increment(pose, inc), inc, p)
 
 
 def predict_terms(pose: Pose, inc: Increment, p: OdometryParams) -> tuple[Pose, np.ndarray, np.ndarray]:
@@ -125,20 +138,8 @@ def predict_terms(pose: Pose, inc: Increment, p: OdometryParams) -> tuple[Pose, 
     sine and cosine three times over.
     """
     x, y, th = pose
-    dtheta, ds = inc.dtheta, inc.ds
-    c, dc = _chord(dtheta)
-    phi = th + 0.5 * dtheta
-    cp, sp = math.cos(phi), math.sin(phi)
+    ds = inc.ds
+    c, dc, cp, sp = _arc(th, inc)
     cds = c * ds
-    moved = (x + cds * cp, y + cds * sp, wrap_angle(th + dtheta))
-    F = np.array([[1.0, 0.0, -cds * sp], [0.0, 1.0, cds * cp], [0.0, 0.0, 1.0]])
-    G = np.array(
-        [
-            [c * cp, ds * (dc * cp - 0.5 * c * sp)],
-            [c * sp, ds * (dc * sp + 0.5 * c * cp)],
-            [0.0, 1.0],
-        ]
-    )
-    vds, vdth = increment_noise(inc, p)
-    Q = (G * np.array([vds, vdth])) @ G.T
-    return moved, F, Q
+    moved = (x + cds * cp, y + cds * sp, wrap_angle(th + inc.dtheta))
+    return moved, _state_jacobian(cds, cp, sp), _noise(_increment_jacobian(c, dc, cp, sp, ds), inc, p)
