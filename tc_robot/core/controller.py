@@ -991,33 +991,24 @@ class Controller:
                 place = (edge, 0.0)
             else:
                 self._walls[wall] = (seen, var_seen)
-                self._emit(
-                    t,
-                    "/ekf/wall",
-                    {"source": source, "dir": k, "accepted": False, "innovation": edge - seen, "nis": None},
-                )
+                self._emit_wall(t, source, k, False, edge - seen, None)
                 return
             self._walls[wall] = place
         face, var_face = place
         offset = face - distance
         if abs(offset - n_p) > WALL_FIX_MAX_M:  # however wide the covariance: not this wall
-            self._emit(
-                t,
-                "/ekf/wall",
-                {"source": source, "dir": k, "accepted": False, "innovation": offset - n_p, "nis": None},
-            )
+            self._emit_wall(t, source, k, False, offset - n_p, None)
             return
         res = self.localizer.on_wall((float(dx), float(dy)), offset, math.sqrt(sigma * sigma + var_face), t)
+        self._emit_wall(t, source, k, res.accepted, res.innovation, res.nis)
+
+    def _emit_wall(
+        self, t: float, source: str, k: int, accepted: bool, innovation: float, nis: float | None
+    ) -> None:
         self._emit(
             t,
             "/ekf/wall",
-            {
-                "source": source,
-                "dir": k,
-                "accepted": res.accepted,
-                "innovation": res.innovation,
-                "nis": res.nis,
-            },
+            {"source": source, "dir": k, "accepted": accepted, "innovation": innovation, "nis": nis},
         )
 
     def _measurement_lead(self, t: float, corner: Point) -> tuple[float, float]:
