@@ -844,6 +844,10 @@ class TCPlanner:
     def _along_cable(self) -> list[tuple[tuple[Cell, ...], Cell]]:
         """Back along the cable, anchor by anchor (the last wrap corner first): for each, the cells
         from here to that anchor's cell through covered cells, and that cell."""
+        return self._along_cable_walk()[0]
+
+    def _along_cable_walk(self):
+        """(`_along_cable`, a copy of the cable model as it is after the last of those legs)."""
         pts = self.cable_points()
         anchors = pts[1:-1]
         legs: list[Cell] = []
@@ -865,7 +869,7 @@ class TCPlanner:
             legs.extend(leg)
             here = a_cell
             out.append((tuple(legs), here))
-        return out
+        return out, cab
 
     def _cable_leg(self, cab, here: Cell, goal: Cell, seg: tuple[Point, Point], expect: float):
         """(cells here -> goal retracing the cable segment seg, the cable copy after them), or None.
@@ -925,14 +929,10 @@ class TCPlanner:
         return path
 
     def _home_path_legs(self) -> tuple[Cell, ...] | None:
-        along = self._along_cable()
+        along, cab = self._along_cable_walk()
         legs, here = along[-1] if along else ((), self.cell)
         if here == (0, 0):
             return legs
-        cab = self.cable.copy() if self.cable is not None else None
-        if cab is not None:
-            for c in legs:
-                cab.move_to(self._center(c))
         pts = self.cable_points()
         first = pts[1] if len(pts) > 2 else pts[-1]
         got = self._cable_leg(cab, here, (0, 0), (self.grid.base, first), 0.0)
