@@ -87,6 +87,16 @@ class FaultPlan:
     def active(self, kind: str, t: float) -> bool:
         return any(k == kind and a <= t < b for k, a, b in self.windows)
 
+    @property
+    def scheduled(self) -> bool:
+        """Any fault at a set time (a window, a flip or a drop at t): edges() is not empty."""
+        return bool(self.windows or self.flip_at or self.drop_at)
+
+    @property
+    def has_faults(self) -> bool:
+        """Any fault at all, scheduled or at a random rate."""
+        return self.scheduled or self.flip_rate > 0 or self.drop_rate > 0
+
     def edges(self) -> list[float]:
         """Every time at which some fault starts or ends (for next_event_time)."""
         out = [a for _, a, _ in self.windows] + [b for _, _, b in self.windows if math.isfinite(b)]
@@ -205,7 +215,7 @@ class Simulation:
         if self.reel.next_t < t:
             t = self.reel.next_t
         plan = self.faults
-        if plan.windows or plan.flip_at or plan.drop_at:
+        if plan.scheduled:
             for e in plan.edges():
                 if e > now:
                     t = min(t, e)
@@ -326,7 +336,7 @@ class Simulation:
 
     def _fault_filter(self, data: bytes, t: float) -> bytes:
         plan, st = self.faults, self.fault_stats
-        if not (plan.windows or plan.flip_at or plan.drop_at or plan.flip_rate > 0 or plan.drop_rate > 0):
+        if not plan.has_faults:
             return data
         if plan.windows:
             if plan.active("unplug", t):
