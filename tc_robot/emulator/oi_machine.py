@@ -473,14 +473,8 @@ class CreateOI:
         self._stream = _Stream(tuple(ids), True, t + STREAM_PERIOD, P.expand(ids))
 
     def next_output_time(self, now: float) -> float:
-        """`now` when output is pending, else next_due() (inlined: the simulation asks for it
-        before every output event)."""
-        if self._out:
-            return now
-        due = self._stream.next_t if self._stream.running and not self.asleep else math.inf
-        if self._reset_banner:
-            due = min(due, self._reset_banner[0][0])
-        return due
+        """`now` when output is pending, else next_due()."""
+        return now if self._out else self.next_due()
 
     def next_due(self) -> float:
         """Time of the next output this machine will produce on its own (inf if none)."""
