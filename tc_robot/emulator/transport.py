@@ -288,12 +288,7 @@ class InMemoryLink:
             t = deadline
         if not math.isfinite(t):
             raise ValueError("deadline: nothing is due and no deadline was given")
-        clock = self.clock
-        if t < clock.now:
-            t = clock.now
-        clock.advance_to(t)  # self.advance(t), inlined: this runs once per output event
-        oi, teth = self.sim.advance(t)
-        st = self.stats
-        st.from_robot += len(oi)
-        st.from_reel += len(teth)
+        if t < self.clock.now:
+            t = self.clock.now
+        oi, teth = self.advance(t)
         return t, oi, teth
