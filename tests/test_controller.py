@@ -10,7 +10,7 @@ import pytest
 
 from tc_robot.config import RunConfig
 from tc_robot.core.calibration import load_calibration
-from tc_robot.core.controller import Controller, stop_commands
+from tc_robot.core.controller import CORNER_SIGMA_M, Controller, stop_commands
 from tc_robot.core.grid import COVERED, OBSTACLE
 from tc_robot.core.oi import commands as cmd
 from tc_robot.core.oi import packets as P
@@ -242,6 +242,27 @@ def test_a_wall_off_its_cell_edge_is_remembered_where_seen_and_fixes_relative_to
     ctl._wall_fix(0.1, 3, seen, 0.01, "light")
     # (By the EKF's weights: the remembered place carries the first sighting's uncertainty.)
     assert 0.0 < ctl.localizer.pose[1] - ctl.base[1] < 0.018
+
+
+def test_a_wrap_corner_prior_moves_to_the_faces_seen_off_the_cell_edges():
+    # Furniture in cell (1, 1), its west face seen 8 cm inside the cell from (0, 1): the model
+    # wraps the cell's corner (D/2, D/2) from S, and the corner's prior moves across that face,
+    # not along the unseen south face.
+    ctl = make_controller()
+    D, (bx, by) = ctl.D, ctl.base
+    ctl.planner.grid.set_state((1, 1), OBSTACLE)
+    q = (bx + D / 2, by + D / 2)
+    mean, cov = ctl._corner_prior(q)
+    assert mean == pytest.approx(q) and cov == pytest.approx(np.eye(2) * CORNER_SIGMA_M**2)
+    ctl.cell = (0, 1)
+    ctl.localizer.reset((bx, by + D, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl._wall_fix(0.0, 0, D / 2 + 0.08, 0.01, "light")  # looking east at (1, 1)
+    mean, cov = ctl._corner_prior(q)
+    assert mean == pytest.approx((q[0] + 0.08, q[1]), abs=1e-6)
+    assert cov[0, 0] < 0.05**2 and cov[1, 1] == pytest.approx(CORNER_SIGMA_M**2)
+    # Two obstacle cells diagonal at the corner: which one the cable bends over is not known.
+    ctl.planner.grid.set_state((0, 0), OBSTACLE)
+    assert ctl._corner_prior(q)[0] == pytest.approx(q)
 
 
 def test_a_move_that_keeps_grazing_a_known_wall_is_given_up_not_retried_until_the_abort():

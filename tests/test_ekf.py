@@ -10,7 +10,13 @@ import pytest
 
 from tc_robot.core import odometry_model as om
 from tc_robot.core.calibration import Calibration
-from tc_robot.core.ekf import Localizer, bearing_model, payout_model
+from tc_robot.core.ekf import (
+    BEARING_MAX_SIGMA_RAD,
+    CORNER_RELEARN_M,
+    Localizer,
+    bearing_model,
+    payout_model,
+)
 from tc_robot.core.profiles import load_profile
 
 PROFILE = load_profile("create2")
@@ -241,7 +247,7 @@ def test_a_wrap_corner_off_its_cell_corner_is_estimated_with_the_pose():
     assert math.hypot(fixed.pose[0] - truth2[0], fixed.pose[1] - truth2[1]) > 0.05
 
 
-def test_a_corner_keeps_what_it_learnt_while_the_cable_holds_it_and_forgets_it_when_let_go():
+def test_a_corner_keeps_what_it_learnt_while_the_cable_holds_it_and_after_it_lets_go():
     loc = Localizer(PROFILE, CAL, (0.0, 0.0))
     loc.on_odometry(enc(0, 0), 0.0)
     loc.on_odometry(enc(4000, 4000), 0.015)  # 2 m out along x
@@ -256,11 +262,39 @@ def test_a_corner_keeps_what_it_learnt_while_the_cable_holds_it_and_forgets_it_w
     # ... and is the state's corner again, as it was, when the cable unwraps from the second.
     pts, _ = loc.track_corners([(0.0, 0.0), a], 0.1)
     assert pts[-1] == pytest.approx((1.05, 0.2))
-    # Let go of entirely, it is forgotten: the next wrap starts from the cell corner.
+    (_, cov_held) = loc.corner_estimate
+    # Let go of entirely, it leaves the state; the next wrap starts from what it learnt, a
+    # little less sure of it, not from the cell corner.
     pts, _ = loc.track_corners([(0.0, 0.0)], 0.1)
     assert loc.corner_estimate is None and len(loc._ekf.x) == 3
     pts, _ = loc.track_corners([(0.0, 0.0), a], 0.1)
-    assert pts[-1] == a
+    assert pts[-1] == pytest.approx((1.05, 0.2))
+    (_, cov_again) = loc.corner_estimate
+    assert np.diag(cov_again) == pytest.approx(np.diag(cov_held) + CORNER_RELEARN_M**2)
+
+
+def test_a_prior_function_places_a_new_corner_and_its_covariance():
+    loc = Localizer(PROFILE, CAL, (0.0, 0.0))
+    a = (1.0, 0.2)
+    prior = np.diag([0.04**2, 0.1**2])
+    pts, _ = loc.track_corners([(0.0, 0.0), a], lambda q: (np.array([q[0] - 0.1, q[1]]), prior))
+    assert pts[-1] == pytest.approx((0.9, 0.2))
+    assert loc.corner_estimate[1] == pytest.approx(prior)
+
+
+def test_a_bearing_too_wide_for_its_linearisation_is_not_fused():
+    # Just past a corner known to 10 cm, the angle to it spans more than the tangent of atan2
+    # can stand for: the reading is skipped (and says why), not fused into a jump.
+    loc = Localizer(PROFILE, CAL, (0.0, 0.0))
+    loc.track_corners([(-1.0, 0.0), (-0.3, 0.0)], 0.1)
+    x0 = loc._ekf.x.copy()
+    res = loc.on_bearing(math.pi - 0.3, (-0.3, 0.0), 1.0)
+    assert not res.accepted and res.reason == "nonlinear" and res.sigma > BEARING_MAX_SIGMA_RAD
+    assert np.array_equal(loc._ekf.x, x0)
+    # Far from the same corner the same uncertainty is a small angle: fused.
+    far = Localizer(PROFILE, CAL, (2.0, 0.0))
+    far.track_corners([(-1.0, 0.0), (-0.3, 0.0)], 0.1)
+    assert far.on_bearing(math.pi, (-0.3, 0.0), 1.0).accepted
 
 
 @pytest.mark.parametrize("really_wrapped", [True, False])

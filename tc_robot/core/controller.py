@@ -17,6 +17,8 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
+
 from tc_robot.config import RunConfig
 from tc_robot.core import foxglove
 from tc_robot.core.cable_estimate import EstimatedCable
@@ -59,6 +61,7 @@ STATUS_PERIOD_S = 1.0
 GRID_PERIOD_S = 1.0
 POSE_PERIOD_S = 0.1  # /ekf/state and /odom at 10 Hz; /ekf/pose every frame
 CORNER_SIGMA_M = 0.10  # how far a wrap corner may be from the obstacle cell's corner
+CORNER_FACE_SIGMA_M = 0.04  # ... and from the faces of its cell seen off the cell edges
 FUSE_MOVE_M = 0.01  # fuse a reel reading after this much motion ...
 FUSE_TURN_RAD = 0.03  # ... or this much turning ...
 FUSE_IDLE_S = 1.0  # ... or this long standing still
@@ -893,7 +896,7 @@ class Controller:
         # cells holds the cable up to a cell away from there: the localizer estimates the last
         # corner with the pose and charges the earlier ones' uncertainty to the payout.
         loc = self.localizer
-        pts, var_p = loc.track_corners(self.cable.corners(), CORNER_SIGMA_M)
+        pts, var_p = loc.track_corners(self.cable.corners(), self._corner_prior)
         if not self.config.use_bearing:
             bearing = None
         # The reel samples between stream frames; the estimate is at the last frame. Move the
@@ -920,6 +923,37 @@ class Controller:
             self._corner_reseeds = loc.corner_reseeds
             self._log(t, 2, "the cable's wrap corner is not where the map puts it: re-seeded")
         return self._check_lost(t, res.innovation)
+
+    def _corner_prior(self, q: Point) -> tuple[np.ndarray, np.ndarray]:
+        """Where the real obstacle's corner is likely to be, for the model's wrap corner q.
+
+        q is a grid vertex with one obstacle cell B beside it. A face of B that the robot has seen
+        off its cell edge (furniture off the grid) puts the corner's coordinate across that face
+        where the face was seen; along a face on its edge, or not seen, the cell corner stands,
+        with CORNER_SIGMA_M.
+        """
+        mean = np.array([float(q[0]), float(q[1])])
+        var = np.full(2, CORNER_SIGMA_M**2)
+        D, (bx, by) = self.D, self.base
+        iw, js = round((q[0] - bx) / D - 0.5), round((q[1] - by) / D - 0.5)  # the cell SW of q
+        around = [(iw + a, js + b) for a in (0, 1) for b in (0, 1)]
+        blocked = [c for c in around if self.planner.grid.state(c) == OBSTACLE]
+        if len(blocked) != 1:
+            return mean, np.diag(var)
+        B = blocked[0]
+        for axis in (0, 1):
+            side = 1 if (B[axis] == (iw, js)[axis]) else -1  # q is on B's +side (1) or -side (-1)
+            step = (side, 0) if axis == 0 else (0, side)
+            seer = (B[0] + step[0], B[1] + step[1])  # the cell beside B on q's side
+            look = NEIGHBOURS.index((-step[0], -step[1]))
+            face = self._walls.get((seer, look))
+            if face is None or face[1] <= 0.0:
+                continue
+            # The face's coordinate along the look direction, kept within B.
+            lo = (bx, by)[axis] + (B[axis] - 0.5) * D
+            mean[axis] = min(max(-side * face[0], lo), lo + D)
+            var[axis] = face[1] + CORNER_FACE_SIGMA_M**2
+        return mean, np.diag(var)
 
     def _check_lost(self, t: float, innovation: float) -> list[bytes]:
         """Stop when the reel and the estimate disagree by a cell's width for LOST_S on end.

@@ -30,7 +30,7 @@ it and not the pose.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -42,6 +42,8 @@ from tc_robot.core.ekf_adapter import EkfAdapter
 from tc_robot.core.oi import odometry as oi_odometry
 
 Point = tuple[float, float]
+# A model corner → where the real one is thought to be: mean (2,) and covariance (2, 2).
+CornerPrior = Callable[[Point], tuple[np.ndarray, np.ndarray]]
 
 PKT_DISTANCE, PKT_ANGLE, PKT_LEFT_ENC, PKT_RIGHT_ENC = 19, 20, 43, 44
 
@@ -54,10 +56,14 @@ CORNER_KEY_DIGITS = 6
 # it is re-seeded this wide, so the cable moves it rather than the pose.
 CORNER_RESEED_AFTER = 10
 CORNER_RESEED_SIGMA_M = 0.25
+# What a corner learnt on an earlier wrap loses when the cable lets go of it (σ added each axis).
+CORNER_RELEARN_M = 0.03
 
 # Below this range from the last corner the payout/bearing Jacobians blow up (the cone tip of
 # |p - c|): skip such updates rather than fuse a linearisation that is wrong.
 MIN_RANGE_M = 0.05
+# A bearing whose predicted spread is wider than this is not fused (see on_bearing).
+BEARING_MAX_SIGMA_RAD = 0.15
 
 
 @dataclass(frozen=True, slots=True)
@@ -181,12 +187,13 @@ class Localizer:
             "rejected_wall": 0,
         }
         self._consecutive_rejected_payout = 0
-        self._corner_rejects = 0
+        self._corner_rejects: dict[str, int] = {}
         self.corner_reseeds = 0
         self.t_last: float | None = None
         # The wrap corner held in x[3:5] (its key), and the ones that left the state.
         self._corner: tuple[float, float] | None = None
         self._corner_store: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
+        self._corner_learnt: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
 
     # --- prediction ---------------------------------------------------------------------------
     def on_odometry(self, frame_values: Mapping[int, int], t: float) -> None:
@@ -213,27 +220,33 @@ class Localizer:
         self._ekf.predict(x_new, F, Q)
 
     # --- wrap corners -------------------------------------------------------------------------
-    def track_corners(self, anchors: Sequence[Point], sigma_m: float) -> tuple[list[Point], float]:
+    def track_corners(
+        self, anchors: Sequence[Point], prior: float | CornerPrior
+    ) -> tuple[list[Point], float]:
         """The cable model's S and wrap corners (cell corners) → the corners as estimated.
 
-        The last corner is put into the state (prior: the given point, σ = sigma_m each axis)
-        unless it is already there; earlier corners keep the estimate they left with. Returns the
+        The last corner is put into the state unless it is already there, with its prior: `prior`
+        maps a model corner to a mean and 2x2 covariance (or is a σ, isotropic about the corner
+        itself). Earlier corners keep the estimate they left with, or their prior. Returns the
         corners to hand to on_payout/on_bearing, and the payout variance the earlier corners'
         uncertainty adds (gᵀ P_c g per corner, g = u_in - u_out).
         """
+        prior_of = prior if callable(prior) else _isotropic(float(prior))
         key = _corner_key(anchors[-1]) if len(anchors) > 1 else None
         if key != self._corner:
-            self._swap_corner(key, anchors[-1], sigma_m)
+            self._swap_corner(key, prior_of(anchors[-1]))
         if self._corner_store:
-            # A corner the cable has let go of starts afresh when it wraps again: what it learnt
-            # was fitted partly while the real cable and the model disagreed on the wrap.
+            # A corner the cable has let go of is remembered, a little wider, for the next wrap:
+            # starting again from the cell corner would mean learning it again, and the first
+            # readings against a corner a cell off bend the pose.
             live = {_corner_key(a) for a in anchors[1:]}
             for k in [k for k in self._corner_store if k not in live]:
-                del self._corner_store[k]
+                mean, cov = self._corner_store.pop(k)
+                self._corner_learnt[k] = (mean, cov + np.eye(2) * CORNER_RELEARN_M**2)
         pts = [tuple(anchors[0])]
-        covs: list[np.ndarray | None] = [None]
+        covs: list[np.ndarray] = [np.zeros((2, 2))]
         for a in anchors[1:-1]:
-            mean, cov = self._corner_store.get(_corner_key(a), (np.asarray(a, float), None))
+            mean, cov = self._known_corner(_corner_key(a)) or prior_of(a)
             pts.append((float(mean[0]), float(mean[1])))
             covs.append(cov)
         if key is not None:
@@ -241,9 +254,8 @@ class Localizer:
             pts.append((float(x[3]), float(x[4])))
         var = 0.0
         for i in range(1, len(pts) - 1):  # the earlier corners (the last is in the state)
-            cov = covs[i] if covs[i] is not None else np.eye(2) * sigma_m**2
             g = _unit(pts[i], pts[i - 1]) - _unit(pts[i + 1], pts[i])
-            var += float(g @ cov @ g)
+            var += float(g @ covs[i] @ g)
         return pts, var
 
     @property
@@ -254,6 +266,9 @@ class Localizer:
         x, P = self._ekf.x, self._ekf.P
         return (float(x[3]), float(x[4])), P[3:5, 3:5].copy()
 
+    def _known_corner(self, key: tuple[float, float]) -> tuple[np.ndarray, np.ndarray] | None:
+        return self._corner_store.get(key) or self._corner_learnt.get(key)
+
     def _stash_corner(self) -> tuple[np.ndarray, np.ndarray]:
         """The corner in the state (if any) leaves it with what it knows: → the pose's x, P."""
         x, P = self._ekf.x.copy(), self._ekf.P.copy()
@@ -262,12 +277,12 @@ class Localizer:
             self._corner = None
         return x[:3], P[:3, :3]
 
-    def _swap_corner(self, key: tuple[float, float] | None, prior: Point, sigma_m: float) -> None:
+    def _swap_corner(self, key: tuple[float, float] | None, prior: tuple[np.ndarray, np.ndarray]) -> None:
         x, P = self._stash_corner()
         self._corner = key
-        self._corner_rejects = 0
+        self._corner_rejects = {}
         if key is not None:
-            mean, cov = self._corner_store.get(key, (np.asarray(prior, dtype=float), np.eye(2) * sigma_m**2))
+            mean, cov = self._known_corner(key) or prior
             # Cross-covariances with the pose are not kept across a swap (slightly optimistic).
             x = np.concatenate([x, mean])
             P5 = np.zeros((5, 5))
@@ -315,6 +330,11 @@ class Localizer:
         terms = self._bearing_terms(last_corner, via_corner)
         if terms is None:
             return UpdateResult("bearing", False, math.nan, math.nan, math.nan, "degenerate")
+        y, S = self._innovation(bearing_rad, *terms, wrap=True)
+        if S > BEARING_MAX_SIGMA_RAD**2:
+            # The corner is too uncertain for its distance: over the spread of the prior atan2
+            # is far from its tangent, and one update throws the corner across the room.
+            return UpdateResult("bearing", False, y, math.nan, math.sqrt(S), "nonlinear")
         return self._update("bearing", bearing_rad, *terms, wrap=True)
 
     def wrap_nis(
@@ -399,21 +419,24 @@ class Localizer:
         if d2 > self._gate2:
             self._counts[f"rejected_{kind}"] += 1
             if via_corner:
-                self._corner_rejected()
+                self._corner_rejected(kind)
             return UpdateResult(kind, False, y, d2, sigma, "gated")
         if via_corner:
-            self._corner_rejects = 0
+            self._corner_rejects[kind] = 0
         self._ekf.update(np.array([z]), np.array([hx]), H.reshape(1, -1), R, np.array([y]))
         x = self._ekf.x
         x[2] = om.wrap_angle(x[2])  # filterpy has no state_add: wrap the heading ourselves
         self._counts[f"accepted_{kind}"] += 1
         return UpdateResult(kind, True, y, d2, sigma)
 
-    def _corner_rejected(self) -> None:
-        self._corner_rejects += 1
-        if self._corner_rejects < CORNER_RESEED_AFTER:
+    def _corner_rejected(self, kind: str) -> None:
+        # Counted per kind: a wrong corner can fit the bearing now and then while every payout
+        # misses it (a slight bend), and each accepted bearing must not restart the count.
+        n = self._corner_rejects.get(kind, 0) + 1
+        self._corner_rejects[kind] = n
+        if n < CORNER_RESEED_AFTER:
             return
-        self._corner_rejects = 0
+        self._corner_rejects = {}
         self.corner_reseeds += 1
         P = self._ekf.P.copy()
         P[3:5, :] = 0.0
@@ -493,6 +516,13 @@ def bearing_model(x: np.ndarray, last_corner: Point) -> tuple[float, np.ndarray 
         return math.nan, None
     h = om.wrap_angle(math.atan2(dy, dx) - x[2])
     return h, np.array([dy / r2, -dx / r2, -1.0])
+
+
+def _isotropic(sigma_m: float) -> CornerPrior:
+    def prior(a: Point) -> tuple[np.ndarray, np.ndarray]:
+        return np.array([float(a[0]), float(a[1])]), np.eye(2) * sigma_m**2
+
+    return prior
 
 
 def _corner_key(p: Point) -> tuple[float, float]:
