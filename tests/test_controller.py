@@ -265,6 +265,27 @@ def test_a_wrap_corner_prior_moves_to_the_faces_seen_off_the_cell_edges():
     assert ctl._corner_prior(q)[0] == pytest.approx(q)
 
 
+def test_a_bump_contact_off_the_cell_edge_moves_the_corner_prior_but_never_fixes_the_pose():
+    # Driving north into (1, 1) from (1, 0), the front bumper meets furniture 10 cm inside the
+    # cell: the contact places the obstacle's south face for the corner (D/2, D/2) of (1, 1),
+    # and is not a wall to fix the pose against (the face may be slanted).
+    ctl = make_controller()
+    D, (bx, by) = ctl.D, ctl.base
+    ctl.planner.grid.set_state((1, 1), OBSTACLE)
+    ctl.cell = (1, 0)
+    r = ctl._body_radius
+    ctl.localizer.reset((bx + D, by + D / 2 + 0.10 - r, math.pi / 2), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl._note_contact(1, r, 0.01)
+    assert ctl._walls == {}
+    mean, cov = ctl._corner_prior((bx + D / 2, by + D / 2))
+    assert mean == pytest.approx((bx + D / 2, by + D / 2 + 0.10), abs=1e-6)
+    # A contact on the cell edge (within its uncertainty) leaves the cell corner as it is.
+    ctl._contacts.clear()
+    ctl.localizer.reset((bx + D, by + D / 2 + 0.005 - r, math.pi / 2), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl._note_contact(1, r, 0.01)
+    assert ctl._corner_prior((bx + D / 2, by + D / 2))[0] == pytest.approx((bx + D / 2, by + D / 2))
+
+
 def test_a_move_that_keeps_grazing_a_known_wall_is_given_up_not_retried_until_the_abort():
     # Driving east along a wall to the south, the front-right bumper touches it: a graze, the
     # robot backs off and retries. Furniture poking over its cell edge grazes on every try; the

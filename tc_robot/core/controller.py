@@ -62,6 +62,7 @@ GRID_PERIOD_S = 1.0
 POSE_PERIOD_S = 0.1  # /ekf/state and /odom at 10 Hz; /ekf/pose every frame
 CORNER_SIGMA_M = 0.10  # how far a wrap corner may be from the obstacle cell's corner
 CORNER_FACE_SIGMA_M = 0.04  # ... and from the faces of its cell seen off the cell edges
+CONTACT_SIGMA_M = 0.03  # a bump's contact point along the way it drove (the bumper arc)
 FUSE_MOVE_M = 0.01  # fuse a reel reading after this much motion ...
 FUSE_TURN_RAD = 0.03  # ... or this much turning ...
 FUSE_IDLE_S = 1.0  # ... or this long standing still
@@ -163,6 +164,8 @@ class Controller:
         self._bump_held = False  # the bumper has not released since the last bump was handled
         # Where each wall face met so far lies along its normal, with its variance (0: on its edge).
         self._walls: dict[tuple[Cell, int], tuple[float, float]] = {}
+        # Where bumps into a cell met its obstacle, the same way (for wrap-corner priors only).
+        self._contacts: dict[tuple[Cell, int], tuple[float, float]] = {}
 
     # ------------------------------------------------------------------ inputs
     def start(self, t: float) -> list[bytes]:
@@ -533,11 +536,16 @@ class Controller:
         self._sensed[lk.cell] = OBSTACLE if verdict == "obstacle" else FREE
         if verdict == "obstacle":
             k = NEIGHBOURS.index((lk.cell[0] - self.cell[0], lk.cell[1] - self.cell[1]))
+            oblique = math.inf
             for sn, sig in readings:
                 hit = geom.bumper_radius_m + geom.gap(sig)
                 c = math.cos(th + sn.angle_rad - lk.direction)
                 if hit < math.inf and c > 0.9:
                     self._wall_fix(t, k, hit * c, LIGHT_FIX_SIGMA_M, "light")
+                elif hit < math.inf and c > 0.5:
+                    oblique = min(oblique, hit * c)
+            if oblique < math.inf:
+                self._note_contact(k, oblique, CONTACT_SIGMA_M)
         self._emit(
             t, "/planner/event", {"kind": "look", "cell": list(lk.cell), "verdict": verdict, "signals": avg}
         )
@@ -777,6 +785,12 @@ class Controller:
             )
         ):
             self._log(t, 3, f"bump moving from {self.cell} to {nxt}: marked blocked, backing off, replanning")
+            step = (nxt[0] - self.cell[0], nxt[1] - self.cell[1])
+            if not grazed and side != "stall" and step in NEIGHBOURS:
+                k = NEIGHBOURS.index(step)
+                a = th + {"front": 0.0, "front_left": 0.87, "front_right": -0.87}[side]  # ±50°
+                along = self._body_radius * (NEIGHBOURS[k][0] * math.cos(a) + NEIGHBOURS[k][1] * math.sin(a))
+                self._note_contact(k, along, CONTACT_SIGMA_M)
             self.planner.on_blocked(self.cell, nxt)
             self._planner_events(t)
         else:
@@ -928,9 +942,9 @@ class Controller:
         """Where the real obstacle's corner is likely to be, for the model's wrap corner q.
 
         q is a grid vertex with one obstacle cell B beside it. A face of B that the robot has seen
-        off its cell edge (furniture off the grid) puts the corner's coordinate across that face
-        where the face was seen; along a face on its edge, or not seen, the cell corner stands,
-        with CORNER_SIGMA_M.
+        off its cell edge (furniture off the grid), or met there with the bumper or an oblique
+        light reading, puts the corner's coordinate across that face where it was met; along a
+        face on its edge, or not met, the cell corner stands, with CORNER_SIGMA_M.
         """
         mean = np.array([float(q[0]), float(q[1])])
         var = np.full(2, CORNER_SIGMA_M**2)
@@ -946,12 +960,16 @@ class Controller:
             step = (side, 0) if axis == 0 else (0, side)
             seer = (B[0] + step[0], B[1] + step[1])  # the cell beside B on q's side
             look = NEIGHBOURS.index((-step[0], -step[1]))
-            face = self._walls.get((seer, look))
+            face = self._walls.get((seer, look)) or self._contacts.get((seer, look))
             if face is None or face[1] <= 0.0:
                 continue
-            # The face's coordinate along the look direction, kept within B.
+            # The face's coordinate along the look direction, kept within B; one that agrees with
+            # the cell edge within its uncertainty says nothing new.
             lo = (bx, by)[axis] + (B[axis] - 0.5) * D
-            mean[axis] = min(max(-side * face[0], lo), lo + D)
+            seen = min(max(-side * face[0], lo), lo + D)
+            if abs(seen - q[axis]) <= 2.0 * math.sqrt(face[1]):
+                continue
+            mean[axis] = seen
             var[axis] = face[1] + CORNER_FACE_SIGMA_M**2
         return mean, np.diag(var)
 
@@ -1035,6 +1053,20 @@ class Controller:
             return
         res = self.localizer.on_wall((float(dx), float(dy)), offset, math.sqrt(sigma * sigma + var_face), t)
         self._emit_wall(t, source, k, res.accepted, res.innovation, res.nis)
+
+    def _note_contact(self, k: int, along: float, sigma: float) -> None:
+        """The obstacle in neighbour direction k met `along` the normal from the centre (a bump's
+        contact, a light bumper's oblique hit): kept for wrap-corner priors only, since the point
+        is on the obstacle but not necessarily on a face square to the cell edge."""
+        key = (self.cell, k)
+        if key in self._walls or key in self._contacts:
+            return
+        # (No certain-cell test as for wall fixes: a bump happens at the cell's edge, where the
+        # tracker is rarely sure, and the point only shapes a prior the cable then corrects.)
+        x, y, _ = self.localizer.pose
+        P = self.localizer.cov
+        dx, dy = NEIGHBOURS[k]
+        self._contacts[key] = (dx * x + dy * y + along, (P[0, 0] if dx else P[1, 1]) + sigma * sigma)
 
     def _emit_wall(
         self, t: float, source: str, k: int, accepted: bool, innovation: float, nis: float | None
