@@ -303,3 +303,28 @@ def test_a_bumped_door_that_is_the_only_way_home_is_tried_again(tmp_path):
     assert bumps == 1
     assert here == (0, 0) and p.events[-1].kind == "done"
     assert len(set(p.grid.cells_with(COVERED))) == int(np.sum(world.free_cells()))
+
+
+def test_the_way_home_is_never_one_over_the_cable():
+    # As above, but a cell of the way back over the block is found blocked (furniture the noisy
+    # full stack bumped): the cable's way is cut. The fewest-steps way under the block crosses
+    # the cable near S (seen on cluttered seed 3: 84 crossings "going home"); no way home is
+    # the answer then (the daemon stops and asks for a hand), never that path.
+    p = make_planner("tc", (0.5, 0.5), 1.0, 40.0)
+    p.start()
+    blocked = {(-1, 0), (-7, -1), (-6, -1), (-5, -1)}
+    for i in range(-12, 2):
+        for j in range(-3, 2):
+            p.grid.set_state((i, j), OBSTACLE if (i, j) in blocked else COVERED)
+    p._recompute_vbar()
+    p._rebuild_cable()
+    route = [(0, -1), (-1, -1), (-2, -1), (-2, 0), *((x, 0) for x in range(-3, -9, -1))]
+    route += [(-8, -1), (-8, -2), (-9, -2), (-10, -2), (-11, -2)]
+    p.plan = list(route)
+    p._advance_to(route[-1])
+    for j in (0, 1):
+        p.grid.set_state((-4, j), OBSTACLE)
+    p._rebuild_cable()
+    home = p._home_path()
+    if home is not None:
+        assert check_path(p.cable, p.cell, home, p._center, float("inf")).reason != "crossing"

@@ -879,7 +879,7 @@ class TCPlanner:
         along it never gets the cable back. So the leg is tried on a copy of the cable (no
         crossing, no longer than `expect` on arrival); failing that, the path is kept to covered
         cells next to the segment (within about a cell), and as a last resort the fewest-steps
-        path is taken unchecked.
+        path is taken if it does not cross the cable, whatever its length.
         """
         line = (self._cell_coords(seg[0]), self._cell_coords(seg[1]))
         first = shortest_path(here, goal, self._covered, line=line, edge_ok=self._step_ok)
@@ -904,9 +904,11 @@ class TCPlanner:
                 return leg, c2
         if first is None:
             return None
+        # Last resort: the fewest-steps path, longer than expected, but never one over the cable
+        # (that would end "home" with the cable wound round an obstacle and across its own start).
         c2 = cab.copy()
-        for c in first:
-            c2.move_to(self._center(c))
+        if any(c2.move_to(self._center(c)).crossed for c in first):
+            return None
         return first, c2
 
     def _cell_coords(self, p: Point) -> tuple[float, float]:
