@@ -321,3 +321,39 @@ def test_a_payout_a_cell_off_the_estimate_for_seconds_stops_the_robot_as_lost():
     out = ctl._check_lost(9.1, off)
     assert out == stop_commands()
     assert ctl.state.phase == "done" and ctl.state.reason == "aborted: lost"
+
+
+def _near_l_ctl() -> Controller:
+    # The robot 2 m east of S heading east, the cable straight from S, payout at L.
+    ctl = make_controller(cable_length_m=2.0)
+    x0, y0 = ctl.base
+    ctl.localizer.reset((x0 + 2.0, y0, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl.cable.move_to((x0 + 2.0, y0))
+    ctl.state.payout_m = 2.0
+    return ctl
+
+
+def test_near_l_motion_that_pays_out_by_the_model_is_stopped_and_the_way_back_allowed():
+    ctl = _near_l_ctl()
+    assert ctl._limit_payout(0.0, (200, 200)) == (0, 0)
+    assert ctl._limit_payout(0.0, (-200, -200)) == (-200, -200)
+    assert ctl._limit_payout(0.0, (100, -100)) == (100, -100)  # a turn in place
+
+
+def test_near_l_a_rising_reel_stops_the_way_the_model_calls_safe():
+    # The estimate is turned round (heading west while the robot really drives east): by the
+    # model, forward reels in. The reel reads more and more: that way is stopped, the other not.
+    ctl = _near_l_ctl()
+    x0, y0 = ctl.base
+    ctl.localizer.reset((x0 + 2.0, y0, math.pi), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl.state.wheels = (200, 200)
+    for k in range(40):
+        ctl.state.payout_m = 2.0 + 0.001 * k
+        out = ctl._limit_payout(0.015 * k, (200, 200))
+        if out == (0, 0):
+            break
+    assert out == (0, 0) and ctl.state.payout_m < 2.02
+    assert ctl._limit_payout(1.0, (-200, -200)) == (-200, -200)
+    # Clear of L again, the rule is forgotten.
+    ctl.state.payout_m = 1.5
+    assert ctl._limit_payout(2.0, (200, 200)) == (200, 200)

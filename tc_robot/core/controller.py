@@ -63,6 +63,7 @@ POSE_PERIOD_S = 0.1  # /ekf/state and /odom at 10 Hz; /ekf/pose every frame
 CORNER_SIGMA_M = 0.10  # how far a wrap corner may be from the obstacle cell's corner
 CORNER_FACE_SIGMA_M = 0.04  # ... and from the faces of its cell seen off the cell edges
 CONTACT_SIGMA_M = 0.03  # a bump's contact point along the way it drove (the bumper arc)
+PAYOUT_RISE_M = 0.005  # near L, a payout this much above its least since: the motion pays out
 FUSE_MOVE_M = 0.01  # fuse a reel reading after this much motion ...
 FUSE_TURN_RAD = 0.03  # ... or this much turning ...
 FUSE_IDLE_S = 1.0  # ... or this long standing still
@@ -144,6 +145,9 @@ class Controller:
         self._started = False
         self._last_cmd_wheels: tuple[int, int] | None = None
         self._payout_hold = False
+        self._payout_near_min = math.inf  # the least payout read since it came near L
+        self._paying_out_sign = 0.0  # near L: the sign of forward speed the reel saw pay out
+        self._payout_ema: float | None = None
         self._held_phase = "sensing"
         self._bump_cell: Cell | None = None
         self._bumps_here = 0
@@ -667,13 +671,29 @@ class Controller:
         """Near L, or while the reel reports over-tension, refuse motion that pays out more cable."""
         s = self.state
         near = s.payout_m >= self.L - self.config.safety.payout_stop_margin_m or s.tether_status == "OVER"
+        v = 0.5 * (wheels[0] + wheels[1])
         if not near:
             self._payout_hold = False
+            self._payout_near_min, self._paying_out_sign, self._payout_ema = math.inf, 0.0, None
             return wheels
+        # Smoothed (the reel's noise is a few mm a reading), per frame.
+        ema = self._payout_ema = (
+            s.payout_m if self._payout_ema is None else (0.8 * self._payout_ema + 0.2 * s.payout_m)
+        )
+        self._payout_near_min = min(self._payout_near_min, ema)
+        last_v = 0.5 * (s.wheels[0] + s.wheels[1])  # what has been driving since the last frame
+        if ema > self._payout_near_min + PAYOUT_RISE_M and last_v != 0.0:
+            # The reel says the motion under way pays out, whatever the model says (the estimate
+            # or the cable model is wrong): from here on only the opposite way is allowed.
+            self._paying_out_sign = math.copysign(1.0, last_v)
+            self._payout_near_min = ema
+            self._log(t, 3, f"payout {s.payout_m:.3f} m near L = {self.L} m and rising: that way is stopped")
+        if self._paying_out_sign:  # the reel has spoken: it overrules the model
+            blocked = v * self._paying_out_sign > 0.0 and wheels[0] * wheels[1] >= 0
+            return (0, 0) if blocked else wheels
         anchor = self.cable.corners()[-1]
         x, y, th = self.localizer.pose
         ux, uy = x - anchor[0], y - anchor[1]
-        v = 0.5 * (wheels[0] + wheels[1])
         if v * (ux * math.cos(th) + uy * math.sin(th)) <= 0.0:
             return wheels
         if not self._payout_hold:
