@@ -10,7 +10,7 @@ import pytest
 
 from tc_robot.config import RunConfig
 from tc_robot.core.calibration import load_calibration
-from tc_robot.core.controller import CORNER_SIGMA_M, Controller, stop_commands
+from tc_robot.core.controller import CORNER_SIGMA_M, PAYOUT_HOLD_S, Controller, stop_commands
 from tc_robot.core.grid import COVERED, OBSTACLE
 from tc_robot.core.oi import commands as cmd
 from tc_robot.core.oi import packets as P
@@ -357,3 +357,20 @@ def test_near_l_a_rising_reel_stops_the_way_the_model_calls_safe():
     # Clear of L again, the rule is forgotten.
     ctl.state.payout_m = 1.5
     assert ctl._limit_payout(2.0, (200, 200)) == (200, 200)
+
+
+def test_a_move_held_at_l_for_long_stops_the_robot_instead_of_waiting_forever():
+    # The plan wants the cell beyond (its model says the cable allows it), the reel says L: the
+    # wheels stay stopped, and after PAYOUT_HOLD_S the run ends stopped, not parked for an hour.
+    ctl = _near_l_ctl()
+    x0, y0 = ctl.base
+    ctl.state.phase = "moving"
+    ctl.motion.follow([(x0 + 2.34, y0)])
+    out = []
+    for k in range(800):
+        out = ctl._move_step(0.015 * k)
+        assert ctl.state.wheels == (0, 0)
+        if ctl.state.phase == "done":
+            break
+    assert ctl.state.reason == "aborted: held at L" and out == stop_commands()
+    assert 0.015 * k > PAYOUT_HOLD_S

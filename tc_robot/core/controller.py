@@ -63,6 +63,7 @@ POSE_PERIOD_S = 0.1  # /ekf/state and /odom at 10 Hz; /ekf/pose every frame
 CORNER_SIGMA_M = 0.10  # how far a wrap corner may be from the obstacle cell's corner
 CORNER_FACE_SIGMA_M = 0.04  # ... and from the faces of its cell seen off the cell edges
 CONTACT_SIGMA_M = 0.03  # a bump's contact point along the way it drove (the bumper arc)
+PAYOUT_HOLD_S = 10.0  # a move held at L this long: stop (the plan and the reel disagree)
 PAYOUT_RISE_M = 0.005  # near L, a payout this much above its least since: the motion pays out
 FUSE_MOVE_M = 0.01  # fuse a reel reading after this much motion ...
 FUSE_TURN_RAD = 0.03  # ... or this much turning ...
@@ -148,6 +149,7 @@ class Controller:
         self._payout_near_min = math.inf  # the least payout read since it came near L
         self._paying_out_sign = 0.0  # near L: the sign of forward speed the reel saw pay out
         self._payout_ema: float | None = None
+        self._payout_held_since: float | None = None  # a move has been held at L since
         self._held_phase = "sensing"
         self._bump_cell: Cell | None = None
         self._bumps_here = 0
@@ -647,7 +649,24 @@ class Controller:
                 if self._path_cells:
                     self.planner.on_arrival(c, {})
                     self._planner_events(t)
+        wanted = wheels
         wheels = self._limit_payout(t, wheels)
+        if wanted != (0, 0) and wheels == (0, 0):
+            if self._payout_held_since is None:
+                self._payout_held_since = t
+            elif t - self._payout_held_since > PAYOUT_HOLD_S:
+                # The plan keeps asking for cable the reel says is not there: the estimate or the
+                # cable model is off by more than the margins. Waiting changes nothing.
+                self._log(
+                    t,
+                    4,
+                    f"held at L for {PAYOUT_HOLD_S:.0f} s: the plan and the reel disagree;"
+                    " stopping, the robot needs a hand",
+                )
+                s.aborting = "held at L"
+                return self._finish(t)
+        else:
+            self._payout_held_since = None
         out = self._wheels(t, wheels, s.phase)
         if arrived:
             out = self._wheels(t, (0, 0), "arrived")
