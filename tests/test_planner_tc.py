@@ -226,11 +226,9 @@ def test_make_planner_errors():
         make_planner("offline", (0, 0), 0.34, 3.0)
 
 
-def test_home_path_unwinds_the_cable_round_a_block():
-    # The cable runs from S under the cell left of S and along the top of a 3-cell block; back from
-    # the block's corner, going under the block is as few steps as going over it. The way home must
-    # follow the cable (over): under, it winds the cable round the block, and the robot "home" at S
-    # still has 16 m out, retreats again the same way, forever (seen on random_world(1031, "boxes")).
+def _wound_round_a_block():
+    """S, the cell left of S and a 3-cell block blocked, all else covered; the robot has gone
+    under the cell left of S and along the top of the block to beyond its far end."""
     p = make_planner("tc", (0.5, 0.5), 1.0, 40.0)
     p.start()
     blocked = {(-1, 0), (-7, -1), (-6, -1), (-5, -1)}
@@ -243,6 +241,15 @@ def test_home_path_unwinds_the_cable_round_a_block():
     route += [(-8, -1), (-8, -2), (-9, -2), (-10, -2), (-11, -2)]
     p.plan = list(route)
     p._advance_to(route[-1])
+    return p
+
+
+def test_home_path_unwinds_the_cable_round_a_block():
+    # The cable runs from S under the cell left of S and along the top of a 3-cell block; back from
+    # the block's corner, going under the block is as few steps as going over it. The way home must
+    # follow the cable (over): under, it winds the cable round the block, and the robot "home" at S
+    # still has 16 m out, retreats again the same way, forever (seen on random_world(1031, "boxes")).
+    p = _wound_round_a_block()
     assert len(p.cable_points()) == 4  # S, under the cell left of S, the block's corner, the robot
     home = p._home_path()
     assert home[-1] == (0, 0)
@@ -310,18 +317,7 @@ def test_the_way_home_is_never_one_over_the_cable():
     # full stack bumped): the cable's way is cut. The fewest-steps way under the block crosses
     # the cable near S (seen on cluttered seed 3: 84 crossings "going home"); no way home is
     # the answer then (the daemon stops and asks for a hand), never that path.
-    p = make_planner("tc", (0.5, 0.5), 1.0, 40.0)
-    p.start()
-    blocked = {(-1, 0), (-7, -1), (-6, -1), (-5, -1)}
-    for i in range(-12, 2):
-        for j in range(-3, 2):
-            p.grid.set_state((i, j), OBSTACLE if (i, j) in blocked else COVERED)
-    p._recompute_vbar()
-    p._rebuild_cable()
-    route = [(0, -1), (-1, -1), (-2, -1), (-2, 0), *((x, 0) for x in range(-3, -9, -1))]
-    route += [(-8, -1), (-8, -2), (-9, -2), (-10, -2), (-11, -2)]
-    p.plan = list(route)
-    p._advance_to(route[-1])
+    p = _wound_round_a_block()
     for j in (0, 1):
         p.grid.set_state((-4, j), OBSTACLE)
     p._rebuild_cable()
