@@ -687,7 +687,9 @@ class Controller:
         return out
 
     def _limit_payout(self, t: float, wheels: tuple[int, int]) -> tuple[int, int]:
-        """Near L, or while the reel reports over-tension, refuse motion that pays out more cable."""
+        """Near L, or while the reel reports over-tension, refuse motion that pays out more cable:
+        by the model (the motion's component away from the last corner), and once the reel has
+        seen a motion pay out anyway (the estimate is off), that way whatever the model says."""
         s = self.state
         near = s.payout_m >= self.L - self.config.safety.payout_stop_margin_m or s.tether_status == "OVER"
         v = 0.5 * (wheels[0] + wheels[1])

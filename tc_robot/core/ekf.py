@@ -22,9 +22,11 @@ hands in the cable's corners through `track_corners`, the last one joins the sta
 x = (x, y, θ, cx, cy), with the cell corner as its prior: payout and bearing then estimate it
 together with the pose (one landmark of EKF-SLAM). When the cable wraps further the corner leaves the
 state with its estimate and covariance, and comes back with them when the cable unwraps to it;
-a corner the cable lets go of is forgotten. A corner whose readings keep failing the gate (the
-model wrapped a different corner of the real obstacle) is re-seeded wide, so that the cable moves
-it and not the pose.
+a corner the cable lets go of is remembered (a little wider) for its next wrap. Its prior is the
+caller's (the cell corner, or where the robot met the obstacle's faces). A corner whose readings
+keep failing the gate (the model wrapped a different corner of the real obstacle) is re-seeded
+wide, so that the cable moves it and not the pose; a bearing through a corner too uncertain for
+its distance is not fused (atan2 is far from linear over that spread).
 """
 
 from __future__ import annotations
