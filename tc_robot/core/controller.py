@@ -1006,7 +1006,7 @@ class Controller:
                 continue
             # The face's coordinate along the look direction, kept within B; one that agrees with
             # the cell edge within its uncertainty says nothing new.
-            lo = (bx, by)[axis] + (B[axis] - 0.5) * D
+            lo = self._cell_lo(B)[axis]
             seen = min(max(-side * face[0], lo), lo + D)
             if abs(seen - q[axis]) <= 2.0 * math.sqrt(face[1]):
                 continue
@@ -1068,13 +1068,10 @@ class Controller:
         readings fix the position relative to it: that keeps the body clear of what it has met.
         """
         x, y, _ = self.localizer.pose
-        P = self.localizer.cov
-        if self.tracker.certain_cell(x, y, P) != self.cell:
+        if self.tracker.certain_cell(x, y, self.localizer.cov) != self.cell:
             return
         dx, dy = NEIGHBOURS[k]
-        n_p = dx * x + dy * y  # the centre's coordinate along the wall normal
-        seen = n_p + distance  # where this reading puts the face
-        var_seen = (P[0, 0] if dx else P[1, 1]) + sigma * sigma
+        n_p, seen, var_seen = self._face_seen(k, distance, sigma)
         wall = (self.cell, k)
         place = self._walls.get(wall)
         if place is None:
@@ -1104,10 +1101,17 @@ class Controller:
             return
         # (No certain-cell test as for wall fixes: a bump happens at the cell's edge, where the
         # tracker is rarely sure, and the point only shapes a prior the cable then corrects.)
+        _, seen, var = self._face_seen(k, along, sigma)
+        self._contacts[key] = (seen, var)
+
+    def _face_seen(self, k: int, distance: float, sigma: float) -> tuple[float, float, float]:
+        """For a reading `distance` from the centre in neighbour direction k: the centre's
+        coordinate along that normal, where the reading puts the face, and that place's variance."""
         x, y, _ = self.localizer.pose
         P = self.localizer.cov
         dx, dy = NEIGHBOURS[k]
-        self._contacts[key] = (dx * x + dy * y + along, (P[0, 0] if dx else P[1, 1]) + sigma * sigma)
+        n_p = dx * x + dy * y
+        return n_p, n_p + distance, (P[0, 0] if dx else P[1, 1]) + sigma * sigma
 
     def _emit_wall(
         self, t: float, source: str, k: int, accepted: bool, innovation: float, nis: float | None

@@ -337,7 +337,7 @@ class Localizer:
             # The corner is too uncertain for its distance: over the spread of the prior atan2
             # is far from its tangent, and one update throws the corner across the room.
             return UpdateResult("bearing", False, y, math.nan, math.sqrt(S), "nonlinear")
-        return self._update("bearing", bearing_rad, *terms, wrap=True)
+        return self._fuse("bearing", bearing_rad, *terms, y, S)
 
     def wrap_nis(
         self, payout_m: float, bearing_rad: float | None, corners: Sequence[Point], extra_var: float
@@ -413,7 +413,12 @@ class Localizer:
     def _update(
         self, kind: str, z: float, hx: float, H: np.ndarray, R: np.ndarray, wrap: bool
     ) -> UpdateResult:
-        y, S = self._innovation(z, hx, H, R, wrap)
+        return self._fuse(kind, z, hx, H, R, *self._innovation(z, hx, H, R, wrap))
+
+    def _fuse(
+        self, kind: str, z: float, hx: float, H: np.ndarray, R: np.ndarray, y: float, S: float
+    ) -> UpdateResult:
+        """Gate the innovation y (variance S) and, if it passes, fuse it."""
         d2 = y * y / S  # yᵀ S⁻¹ y; for dim_z = 1 the solve is a division
         sigma = math.sqrt(S)
         self._nis_last, self._innovation_last = d2, y
