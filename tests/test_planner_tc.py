@@ -153,6 +153,19 @@ def test_same_inputs_same_decisions():
     assert a == b
 
 
+def test_an_open_room_is_swept_without_jumping_back():
+    # Nearest-first: the robot sweeps on from where it is instead of jumping back to the far end
+    # of a contour band (the band order took 142 steps here, 1.30 nD).
+    world = load_world("empty-room")
+    run = run_ideal(world, "tc")
+    n = run.report["accessible_cells"]
+    steps = run.report["path_length_m"] / world.cell_size
+    assert run.report["coverage"] == 1.0 and run.report["returned_to_base"]
+    assert steps <= 1.15 * n
+    greedy = run_ideal(world, "greedy").report["path_length_m"]
+    assert run.report["path_length_m"] <= greedy + 1e-9
+
+
 def test_margin_keeps_the_cable_short():
     world = load_world("small-room")
     run = run_ideal(world, "tc", margin=0.5)

@@ -10,12 +10,13 @@ V̄ is the exact Euclidean geodesic from S through known free cells (core.potent
 every arrival that reveals cells (on large maps: a grid-step bound in between, exact every few
 arrivals, on loop closure and before O is declared empty). A new hole in the known free space is the
 paper's internal obstacle (step 3); its saddle line is where the winding angle of the shortest paths
-round it jumps by more than pi, and it is a virtual boundary for travel.
+round it jumps by more than pi, and it is a virtual boundary for travel until the robot has
+retreated across it (paper step 3.4; after that the cable check guards the crossing).
 
 Split cells: covering a cell that breaks the current corridor's frontier (its open and unreachable
 cells, 8-connected) into more pieces; the nearest piece is continued, the others stacked. Pieces
-that touch again merge. Next cell: the current sub-list's cells within one D of its lowest V̄ (a
-contour band), nearest by travel first (see `_candidates`).
+that touch again merge. Next cell: the current sub-list's cell nearest by travel, the lowest V̄ of
+those as near (see `_candidates`).
 
 Every move is checked against the planner's own cable model: a Cable over every cell not known to be
 free (unknown cells count as blocked, so the model only lies in known free space and the true cable,
@@ -61,14 +62,23 @@ class TCPlanner:
     # the limit) needs no retreat first; beyond, the route is in the wrong class (paper step 3.4).
     class_tol_cells = 0.5
     slack_share = 0.0
-    # Saddle lines are hard virtual boundaries for travel (a route ignoring them is a fallback).
-    virtual_hard = True
+    # Saddle lines are hard virtual boundaries for travel while the retreat across a new one is
+    # pending (paper step 3.4); a route ignoring them is then a fallback. Otherwise a route may
+    # cross one if it passes the cable check and arrives in the good class (`_good_class`): that
+    # is what the boundary protects, and going round cost up to ~L extra steps (paper-experiment
+    # went 15 steps round to reach the next cell across the line). True: always hard.
+    virtual_hard = False
     # Keep this many cells between the robot and the fixed part of the cable model (the true
     # cable bends round the real corners, inside the model's cells).
     clearance_cells = 0.75
     # Step onto an open cell next to the robot when the contour continues diagonally.
     stepping_stones = True
-    window_cells = 1.0  # candidates: V̄ within this many D of the lowest open V̄ in the corridor
+    # Candidates: V̄ within this many D of the lowest open V̄ in the sub-list (inf: all of it). The
+    # paper takes the lowest V̄ first; nearest-first with V̄ breaking ties still grows the covered
+    # region from S outwards (the Fig. 6 sequence is the paper's), while a band of 1 D cost 10 %
+    # more path on 100 random worlds (mean l/nD 1.71 against 1.53): at the end of each arc the robot
+    # jumped back for the band's far end. Every route is checked against the cable model anyway.
+    window_cells = math.inf
 
     def __init__(self, base: Point, cell_size: float, cable_length: float, *, margin: float = 0.0):
         self.grid = KnownGrid(base, cell_size)
@@ -481,7 +491,7 @@ class TCPlanner:
         return top
 
     def _candidates(self, cid: int) -> list[Cell]:
-        """The current sub-list's cells on the lowest contour band, best first."""
+        """The current sub-list's cells (within the contour band, if one is set), best first."""
         cells = [c for c in self.open if self.label.get(c) == cid and c not in self.deferred]
         vmin = min(self.grid.vbar(c) for c in cells)
         band = vmin + self.window_cells * self.D - 1e-9
@@ -489,11 +499,9 @@ class TCPlanner:
         dist = bfs(self.cell, self._covered, self._edge_ok)
 
         def key(c: Cell) -> tuple:
-            # Nearest first (travel is the cost); then the cell with the fewest open neighbours in
-            # the band (an end of the contour arc: sweeping from an end leaves nothing behind, as
-            # in Warnsdorff's rule); then lower V̄; the cell itself breaks exact ties.
-            deg = sum(1 for d in NEIGHBOURS if _add(c, d) in window)
-            return (self._steps_to(c, dist), deg, round(self.grid.vbar(c), 9), c)
+            # Nearest first (travel is the cost); then lower V̄, so the covered region keeps
+            # growing from S as the paper's contours do; the cell itself breaks exact ties.
+            return (self._steps_to(c, dist), round(self.grid.vbar(c), 9), c)
 
         ranked = sorted(window, key=key)
         if self.stepping_stones and ranked and self._steps_to(ranked[0], dist) == 2:
@@ -578,7 +586,8 @@ class TCPlanner:
         """A step is allowed unless it crosses a saddle line (a virtual boundary) or is no way."""
         if not self._step_ok(a, b):
             return False
-        if not self.virtual_hard or not self._virtual or not self._saddle_edges:
+        hard = self.virtual_hard or self._saddle_pending
+        if not hard or not self._virtual or not self._saddle_edges:
             return True
         return (min(a, b), max(a, b)) not in self._saddle_edges
 
