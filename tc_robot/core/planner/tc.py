@@ -71,12 +71,13 @@ class TCPlanner:
     # Keep this many cells between the robot and the fixed part of the cable model (the true
     # cable bends round the real corners, inside the model's cells).
     clearance_cells = 0.75
-    # Step onto an open cell next to the robot when the contour continues diagonally.
+    # Step onto an open cell next to the robot when the contour continues diagonally (with a
+    # finite band only: nearest-first never ranks a cell two steps away above one next door).
     stepping_stones = True
     # Candidates: V̄ within this many D of the lowest open V̄ in the sub-list (inf: all of it). The
     # paper takes the lowest V̄ first; nearest-first with V̄ breaking ties still grows the covered
-    # region from S outwards (the Fig. 6 sequence is the paper's), while a band of 1 D cost 10 %
-    # more path on 100 random worlds (mean l/nD 1.71 against 1.53): at the end of each arc the robot
+    # region from S outwards (the Fig. 6 sequence is the paper's), while a band of 1 D cost 11 %
+    # more path on 100 random worlds (mean l/nD 1.71 against 1.54): at the end of each arc the robot
     # jumped back for the band's far end. Every route is checked against the cable model anyway.
     window_cells = math.inf
 
