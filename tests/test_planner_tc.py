@@ -166,6 +166,15 @@ def test_an_open_room_is_swept_without_jumping_back():
     assert run.report["path_length_m"] <= greedy + 1e-9
 
 
+def test_fig6_goes_home_once(fig6):
+    # Cells deferred for want of a route (beside B1, their only covered neighbour across the
+    # cable) are tried again as soon as a neighbour is covered, not after a trip home and out.
+    _, run = fig6
+    homes = [e for e in run.events if e.kind == "retreat" and e.reason == "home"]
+    assert len(homes) == 1 and run.events[-2] is homes[0]
+    assert run.report["coverage"] == 1.0
+
+
 def test_margin_keeps_the_cable_short():
     world = load_world("small-room")
     run = run_ideal(world, "tc", margin=0.5)

@@ -62,11 +62,12 @@ class TCPlanner:
     # the limit) needs no retreat first; beyond, the route is in the wrong class (paper step 3.4).
     class_tol_cells = 0.5
     slack_share = 0.0
-    # Saddle lines are hard virtual boundaries for travel while the retreat across a new one is
-    # pending (paper step 3.4); a route ignoring them is then a fallback. Otherwise a route may
-    # cross one if it passes the cable check and arrives in the good class (`_good_class`): that
+    # A new saddle line is a hard virtual boundary for travel until the robot has retreated across
+    # it (paper step 3.4); a route ignoring it is then a fallback. Otherwise a route may cross a
+    # saddle line if it passes the cable check and arrives in the good class (`_good_class`): that
     # is what the boundary protects, and going round cost up to ~L extra steps (paper-experiment
-    # went 15 steps round to reach the next cell across the line). True: always hard.
+    # went 15 steps round to reach the next cell across the line; paper-fig6 31 steps between two
+    # cells beside B1's old line while B2's retreat was pending). True: always hard.
     virtual_hard = False
     # Keep this many cells between the robot and the fixed part of the cable model (the true
     # cable bends round the real corners, inside the model's cells).
@@ -115,6 +116,10 @@ class TCPlanner:
         self._arrivals = 0
         self._stale = False
         self._saddle_edges: dict[tuple[Cell, Cell], None] = {}
+        # The saddle lines of obstacles found since the last retreat across one (their cells, and
+        # the edges of their lines): hard boundaries until that retreat.
+        self._pending_cells: set[Cell] = set()
+        self._pending_edges: set[tuple[Cell, Cell]] = set()
         # Steps between covered cells the robot was stopped on (a sliver of an off-grid obstacle
         # between them, or a door that closed): covered stays covered, but no route uses them.
         self._no_way: set[tuple[Cell, Cell]] = set()
@@ -155,6 +160,11 @@ class TCPlanner:
         if newly:
             self.grid.set_state(cell, COVERED)
             self._forget(cell)
+            for d in NEIGHBOURS:
+                # A cell deferred for want of a route may have one now, through this cell: try it
+                # again (else it waits for the trip home and out at the end; paper-fig6 made that
+                # trip for three cells beside B1 whose only covered neighbour was across the cable).
+                self.deferred.pop(_add(cell, d), None)
         new_free = self._sense(cell, neighbours or {})
         if cell == (0, 0):
             self._sensed_base = True
@@ -543,6 +553,8 @@ class TCPlanner:
             if not any(c in known for c in cells):
                 fresh.append(cells)
         self.holes = keep
+        for cells in fresh:
+            self._pending_cells.update(cells)
         self._compute_saddles()
         for cells in fresh:
             decreased = 0
@@ -558,6 +570,7 @@ class TCPlanner:
         if not self.holes:
             self._theta = None
             self._saddle_edges = {}
+            self._pending_edges = set()
             self.grid.set_saddle_window(lo, np.zeros(np.shape(f.dist), dtype=bool))
             return
         thetas = []
@@ -568,12 +581,18 @@ class TCPlanner:
         self._theta = (lo, theta)
         mask = np.zeros(theta.shape[1:], dtype=bool)
         edges: dict[tuple[Cell, Cell], None] = {}
+        pending: set[tuple[Cell, Cell]] = set()
         reach = np.isfinite(np.asarray(f.dist))
         for k in range(theta.shape[0]):
             mask |= _saddle_mask(theta[k], reach)
+            new = any(c in self._pending_cells for c in self.holes[k])
             for a, b in _saddle_pairs(theta[k], reach):
-                edges[((a[0] + lo[0], a[1] + lo[1]), (b[0] + lo[0], b[1] + lo[1]))] = None
+                e = ((a[0] + lo[0], a[1] + lo[1]), (b[0] + lo[0], b[1] + lo[1]))
+                edges[e] = None
+                if new:
+                    pending.add(e)
         self._saddle_edges = edges
+        self._pending_edges = pending
         self.grid.set_saddle_window(lo, mask)
 
     def _saddle_cells(self, k: int) -> list[Cell]:
@@ -587,10 +606,12 @@ class TCPlanner:
         """A step is allowed unless it crosses a saddle line (a virtual boundary) or is no way."""
         if not self._step_ok(a, b):
             return False
-        hard = self.virtual_hard or self._saddle_pending
-        if not hard or not self._virtual or not self._saddle_edges:
+        if not self._virtual or not self._saddle_edges:
             return True
-        return (min(a, b), max(a, b)) not in self._saddle_edges
+        e = (min(a, b), max(a, b))
+        if self.virtual_hard:
+            return e not in self._saddle_edges
+        return not self._saddle_pending or e not in self._pending_edges
 
     def _step_ok(self, a: Cell, b: Cell) -> bool:
         """A step is allowed unless the robot was stopped on it (`on_blocked` of a covered cell)."""
@@ -841,6 +862,8 @@ class TCPlanner:
         self._emit(ev.Retreat(path[-1], reason, path, chk.final_length))
         if reason == "saddle_line":
             self._saddle_pending = False
+            self._pending_cells.clear()
+            self._pending_edges = set()
         self.plan = list(path)
         return Action("retreat", path, path[-1])
 
