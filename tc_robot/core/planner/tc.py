@@ -78,7 +78,7 @@ class TCPlanner:
     # Candidates: V̄ within this many D of the lowest open V̄ in the sub-list (inf: all of it). The
     # paper takes the lowest V̄ first; nearest-first with V̄ breaking ties still grows the covered
     # region from S outwards (the Fig. 6 sequence is the paper's), while a band of 1 D cost 11 %
-    # more path on 100 random worlds (mean l/nD 1.71 against 1.54): at the end of each arc the robot
+    # more path on 100 random worlds (mean l/nD 1.70 against 1.53): at the end of each arc the robot
     # jumped back for the band's far end. Every route is checked against the cable model anyway.
     window_cells = math.inf
 
