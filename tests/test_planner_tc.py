@@ -175,6 +175,32 @@ def test_fig6_goes_home_once(fig6):
     assert run.report["coverage"] == 1.0
 
 
+def test_only_the_new_saddle_line_is_a_boundary_until_its_retreat(monkeypatch):
+    # When the loop round B2 closes, B2's saddle line bars travel until the robot has retreated
+    # across it; B1's line, retreated across long ago, does not (going round it cost 31 steps
+    # between two cells beside it).
+    from tc_robot.core.planner.tc import TCPlanner
+
+    seen = []
+    detect = TCPlanner._detect_holes
+
+    def spy(self, cell, old_field):
+        before = len(self.holes)
+        detect(self, cell, old_field)
+        if before == 1 and len(self.holes) == 2 and not seen:
+            lines = [{tuple(c) for c in e.cells} for e in self.events if e.kind == "saddle_line"]
+            steps = {e: self._edge_ok(*e) for e in self._saddle_edges}
+            seen.append((lines, steps))
+
+    monkeypatch.setattr(TCPlanner, "_detect_holes", spy)
+    run_ideal(load_world("paper-fig6"), "tc")
+    (b1_line, b2_line), steps = seen[0]
+    across_b2 = [ok for (a, b), ok in steps.items() if a in b2_line or b in b2_line]
+    across_b1 = [ok for (a, b), ok in steps.items() if (a in b1_line or b in b1_line)]
+    assert across_b2 and not any(across_b2)
+    assert across_b1 and all(across_b1)
+
+
 def test_margin_keeps_the_cable_short():
     world = load_world("small-room")
     run = run_ideal(world, "tc", margin=0.5)

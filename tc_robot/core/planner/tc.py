@@ -603,7 +603,8 @@ class TCPlanner:
         return sorted((int(i) + lo[0], int(j) + lo[1]) for i, j in zip(ii, jj, strict=True))
 
     def _edge_ok(self, a: Cell, b: Cell) -> bool:
-        """A step is allowed unless it crosses a saddle line (a virtual boundary) or is no way."""
+        """A step is allowed unless it is no way, or crosses a saddle line that is a virtual
+        boundary now (a new one until the retreat across it; every one with `virtual_hard`)."""
         if not self._step_ok(a, b):
             return False
         if not self._virtual or not self._saddle_edges:
