@@ -112,7 +112,6 @@ class TCPlanner:
         self._theta = None  # (lo, [n_holes, cols, rows]) winding angles for saddle tests
         self.holes: list[tuple[Cell, ...]] = []
         self._hole_count = 0
-        self._saddle_pending = False
         self._arrivals = 0
         self._stale = False
         self._saddle_edges: dict[tuple[Cell, Cell], None] = {}
@@ -218,6 +217,11 @@ class TCPlanner:
         raise RuntimeError("planner made no progress")  # pragma: no cover - a bug guard
 
     # ------------------------------------------------------------------ bookkeeping
+    @property
+    def _saddle_pending(self) -> bool:
+        """A new saddle line waits for the retreat across it (paper step 3.4)."""
+        return bool(self._pending_cells)
+
     def _emit(self, event) -> None:
         self.events.append(event)
 
@@ -563,7 +567,6 @@ class TCPlanner:
             self._emit(ev.InternalObstacle(cell, cells, decreased))
             line = self._saddle_cells(self.holes.index(cells))
             self._emit(ev.SaddleLine(cells[0], tuple(line)))
-            self._saddle_pending = True
 
     def _compute_saddles(self) -> None:
         lo, f = self._field
@@ -612,7 +615,7 @@ class TCPlanner:
         e = (min(a, b), max(a, b))
         if self.virtual_hard:
             return e not in self._saddle_edges
-        return not self._saddle_pending or e not in self._pending_edges
+        return e not in self._pending_edges
 
     def _step_ok(self, a: Cell, b: Cell) -> bool:
         """A step is allowed unless the robot was stopped on it (`on_blocked` of a covered cell)."""
@@ -862,7 +865,6 @@ class TCPlanner:
         chk = check_path(self.cable, self.cell, path, self._center, math.inf)
         self._emit(ev.Retreat(path[-1], reason, path, chk.final_length))
         if reason == "saddle_line":
-            self._saddle_pending = False
             self._pending_cells.clear()
             self._pending_edges = set()
         self.plan = list(path)
