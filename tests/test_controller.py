@@ -244,6 +244,27 @@ def test_a_wall_off_its_cell_edge_is_remembered_where_seen_and_fixes_relative_to
     assert 0.0 < ctl.localizer.pose[1] - ctl.base[1] < 0.018
 
 
+def test_two_agreeing_wall_fixes_against_an_overconfident_estimate_move_it():
+    # The estimate is 6 cm off the wall's true distance with a 5 mm sigma: one fix is gated (it
+    # may be a misread), the second that agrees with it widens the position and is fused.
+    ctl = _wall_ctl(0.0)
+    half = ctl.D / 2
+    ctl._wall_fix(0.0, 3, half, 0.01, "light")  # the wall is the cell edge
+    off = (ctl.base[0], ctl.base[1] + 0.06, 0.0)
+    ctl.localizer.reset(off, np.diag([2.5e-5, 2.5e-5, 1e-4]))
+    ctl._wall_fix(0.1, 3, half, 0.01, "bump")
+    assert ctl.localizer.pose[1] == pytest.approx(off[1])  # gated, untouched
+    ctl._wall_fix(0.2, 3, half + 0.005, 0.01, "bump")
+    assert abs(ctl.localizer.pose[1] - ctl.base[1]) < 0.015
+    # A second fix that disagrees with the first is not taken as evidence.
+    ctl = _wall_ctl(0.0)
+    ctl._wall_fix(0.0, 3, half, 0.01, "light")
+    ctl.localizer.reset(off, np.diag([2.5e-5, 2.5e-5, 1e-4]))
+    ctl._wall_fix(0.1, 3, half - 0.015, 0.01, "bump")  # 7.5 cm against the estimate
+    ctl._wall_fix(0.2, 3, half + 0.02, 0.01, "bump")  # 4 cm against it: both gated, 3.5 cm apart
+    assert ctl.localizer.pose[1] == pytest.approx(off[1])
+
+
 def test_a_wrap_corner_prior_moves_to_the_faces_seen_off_the_cell_edges():
     # Furniture in cell (1, 1), its west face seen 8 cm inside the cell from (0, 1): the model
     # wraps the cell's corner (D/2, D/2) from S, and the corner's prior moves across that face,

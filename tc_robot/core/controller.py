@@ -51,6 +51,7 @@ LIGHT_FIX_SIGMA_M = 0.015  # a wall's place from a light-bumper reading (signal 
 BUMP_FIX_SIGMA_M = 0.01  # the body touching a wall: centre one radius from it
 WALL_FIX_MAX_M = 0.08  # a wall fix that would move the estimate further than this is refused
 WALL_EDGE_TOL_M = 0.01  # a first sighting this close to the cell edge puts the wall on the edge
+WALL_AGREE_M = 0.02  # two gated fixes on one wall this close together: the estimate is off, not the wall
 STALL_S = 1.5  # wheels driven this long without odometry motion: blocked
 STUCK_BUMPS = 8  # bumps without reaching another cell: abandon coverage, go home
 GRAZES_PER_MOVE = 3  # the same move grazing a known wall this often: that way is blocked
@@ -170,6 +171,7 @@ class Controller:
         self._bump_held = False  # the bumper has not released since the last bump was handled
         # Where each wall face met so far lies along its normal, with its variance (0: on its edge).
         self._walls: dict[tuple[Cell, int], tuple[float, float]] = {}
+        self._wall_gated: dict[tuple[Cell, int], float] = {}  # the last gated fix's innovation
         # Where bumps into a cell met its obstacle, the same way (for wrap-corner priors only).
         self._contacts: dict[tuple[Cell, int], tuple[float, float]] = {}
 
@@ -952,6 +954,7 @@ class Controller:
         # corner with the pose and charges the earlier ones' uncertainty to the payout.
         loc = self.localizer
         pts, var_p = loc.track_corners(self.cable.corners(), self._corner_prior)
+        from_s = len(pts) == 1  # the model's cable runs straight from S
         if not self.config.use_bearing:
             bearing = None
         # The reel samples between stream frames; the estimate is at the last frame. Move the
@@ -968,7 +971,13 @@ class Controller:
                 dz, db = self._measurement_lead(t, pts[-1])
                 zb = None if bearing is None else wrap_angle(bearing - db)
         res = loc.on_payout(payout - dz, pts, t, extra_var=var_p, via_corner=via)
-        if zb is not None:
+        # The bearing only while the cable runs straight from S, the one point known exactly.
+        # Through a wrap corner the reference direction is the corner's estimate (off the grid up
+        # to a cell from the real one) or a guess that the cable has not wrapped yet; either
+        # error, |Δc|/r or the bend's angle, turns the heading a degree a second while the
+        # estimate stays self-consistent (measured: 10° in 12 s in lab-map, where the odometry
+        # alone holds it to a fraction of a degree). The payout only constrains the range.
+        if zb is not None and from_s:
             loc.on_bearing(zb, pts[-1], t, via_corner=via)
         if not res.accepted and res.reason == "gated":
             h = self.localizer.health
@@ -1089,7 +1098,22 @@ class Controller:
         if abs(offset - n_p) > WALL_FIX_MAX_M:  # however wide the covariance: not this wall
             self._emit_wall(t, source, k, False, offset - n_p, None)
             return
-        res = self.localizer.on_wall((float(dx), float(dy)), offset, math.sqrt(sigma * sigma + var_face), t)
+        normal, s_fix = (float(dx), float(dy)), math.sqrt(sigma * sigma + var_face)
+        res = self.localizer.on_wall(normal, offset, s_fix, t)
+        if res.reason == "gated":
+            # One fix against the estimate may be a misread; two in a row on the same wall that
+            # agree are the estimate being off by more than its covariance admits (off the grid
+            # the cable model can pull it there). Widen the position across the wall by what
+            # they say and fuse: otherwise the robot keeps driving into a wall it cannot see.
+            last = self._wall_gated.get(wall)
+            self._wall_gated[wall] = res.innovation
+            if last is not None and abs(last - res.innovation) <= WALL_AGREE_M:
+                self.localizer.widen_position(normal, res.innovation * res.innovation)
+                self._log(t, 3, f"two wall fixes agree the estimate is {res.innovation:+.3f} m off: widened")
+                del self._wall_gated[wall]
+                res = self.localizer.on_wall(normal, offset, s_fix, t)
+        elif res.accepted:
+            self._wall_gated.pop(wall, None)
         self._emit_wall(t, source, k, res.accepted, res.innovation, res.nis)
 
     def _note_contact(self, k: int, along: float, sigma: float) -> None:

@@ -402,6 +402,14 @@ class Localizer:
         H[0], H[1] = nx, ny
         return self._update("wall", offset, hx, H, np.array([[sigma * sigma]]), wrap=False)
 
+    def widen_position(self, direction: Point, var: float) -> None:
+        """P_xy += var·n nᵀ along the unit vector n: the position is less certain that way
+        than the filter believed (the caller has two readings that agree against it)."""
+        n = np.array([float(direction[0]), float(direction[1])])
+        P = self._ekf.P.copy()
+        P[:2, :2] += var * np.outer(n, n)
+        self._ekf.set_state(self._ekf.x.copy(), P)
+
     def _innovation(
         self, z: float, hx: float, H: np.ndarray, R: np.ndarray, wrap: bool
     ) -> tuple[float, float]:
