@@ -29,6 +29,18 @@ def test_default_calibration_exists_and_loads_for_every_profile():
     assert C.resolve_calibration_path("default").name == "default.toml"
 
 
+def test_bias_priors_read_and_round_trip(tmp_path):
+    f = tmp_path / "b.toml"
+    f.write_text("format = 1\n[odometry]\nsigma_wheel_scale = 0.004\nsigma_wheel_base = 0.0\nk_bias = 1e-9\n")
+    cal = C.load_calibration(f)
+    assert (cal.sigma_wheel_scale, cal.sigma_wheel_base, cal.k_bias) == (0.004, 0.0, 1e-9)
+    assert cal.sigma_wheel_diff == C.Calibration().sigma_wheel_diff  # omitted: the default
+    C.save_calibration(cal, tmp_path / "c.toml")
+    assert C.load_calibration(tmp_path / "c.toml") == replace(cal, source=str(tmp_path / "c.toml"))
+    with pytest.raises(ConfigError):
+        C.with_values(cal, sigma_wheel_diff=-1.0)
+
+
 def test_profile_section_overrides_common_values(tmp_path):
     f = tmp_path / "c.toml"
     f.write_text("format = 1\n[odometry]\nk_rot = 0.001\n[profiles.create1.odometry]\nk_rot = 0.01\n")
@@ -67,6 +79,9 @@ def test_round_trip(tmp_path):
         ("format = 7\n", "format"),
         ("[odometry\n", "toml"),
         ("colour = 'red'\n", "colour"),
+        ("[odometry]\nsigma_wheel_base = -0.01\n", "odometry.sigma_wheel_base"),
+        ("[odometry]\nsigma_wheel_scale = 0.5\n", "odometry.sigma_wheel_scale"),
+        ("[odometry]\nk_bias = 'none'\n", "odometry.k_bias"),
     ],
 )
 def test_bad_files_name_file_and_field(tmp_path, text, field):

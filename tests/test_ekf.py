@@ -12,7 +12,11 @@ from tc_robot.core import odometry_model as om
 from tc_robot.core.calibration import Calibration
 from tc_robot.core.ekf import (
     BEARING_MAX_SIGMA_RAD,
+    BIAS,
+    CORNER,
     CORNER_RELEARN_M,
+    N_STATE,
+    N_STATE_CORNER,
     Localizer,
     bearing_model,
     payout_model,
@@ -133,26 +137,74 @@ def test_degenerate_and_disabled_updates_are_skipped_not_counted():
 
 
 def test_consistent_on_random_runs():
-    """Seeded Monte Carlo of the filter's own model: average NEES ≈ 2 for xy."""
+    """Seeded Monte Carlo of the filter's own model: average NEES ≈ 2 for xy, ≈ 3 for the biases,
+    the true biases drawn from their priors and fixed for the run, the slip random."""
     rng = np.random.default_rng(7)
     cal = CAL
-    nees = []
+    nees, nees_bias = [], []
     for _ in range(40):
         loc = Localizer(PROFILE, cal, (0.0, 0.0), sigma_xy0=1e-3, sigma_theta0=1e-3)
-        truth = (0.0, 0.0, 0.0)
         params = loc.params
+        sigmas = [cal.sigma_wheel_scale, cal.sigma_wheel_base, cal.sigma_wheel_diff]
+        bias = tuple(float(v) for v in rng.normal(0.0, sigmas))
+        truth = (0.0, 0.0, 0.0)
         for k in range(300):
             ds, dth = 0.01, 0.01 * math.sin(k / 30.0) + (0.05 if k % 100 > 80 else 0.0)
-            true_inc = om.Increment(ds, dth)
-            truth = om.arc_step(truth, true_inc)
-            vds, vdth = om.increment_noise(true_inc, params)
-            meas = om.Increment(ds + rng.normal(0, math.sqrt(vds)), dth + rng.normal(0, math.sqrt(vdth)))
-            loc.predict(meas)
+            inc = om.Increment(ds, dth)
+            vds, vdth = om.increment_noise(inc, params)
+            slipped = om.Increment(ds + rng.normal(0, math.sqrt(vds)), dth + rng.normal(0, math.sqrt(vdth)))
+            truth = om.arc_step(truth, om.biased_increment(slipped, bias, params.wheel_base_m)[0])
+            loc.predict(inc)
             if k % 5 == 4:
                 r = math.hypot(truth[0], truth[1])
                 loc.on_payout(r + rng.normal(0, cal.sigma_payout_m), [(0.0, 0.0)], k)
         nees.append(loc.nees(truth))
+        b, P = loc.bias
+        e = np.array(b) - bias
+        nees_bias.append(float(e @ np.linalg.solve(P, e)))
     assert 1.2 < float(np.mean(nees)) < 3.0
+    assert 1.8 < float(np.mean(nees_bias)) < 4.2
+
+
+def test_a_wheel_base_error_is_learnt_from_the_payout():
+    # The true wheel base is 1.5 % longer than calibrated (every turn 1.5 % short): the payout
+    # alone, from S, over a drive of legs and turns, teaches the filter the bias, while dead
+    # reckoning keeps the error.
+    rng = np.random.default_rng(3)
+    cal = Calibration(sigma_payout_m=0.003, k_dist=1e-6, k_rot=1e-5, k_slip=4e-5)
+    loc = Localizer(PROFILE, cal, (0.0, 0.0), use_bearing=False, sigma_xy0=1e-3, sigma_theta0=1e-3)
+    true_bias = (0.0, 0.015, 0.0)
+    truth = (0.0, 0.0, 0.0)
+    (_, P0) = loc.bias
+    steps = []
+    for leg in range(12):
+        steps += [om.Increment(0.01, 0.0)] * (60 + 15 * (leg % 3))  # 0.6-0.9 m straight
+        steps += [om.Increment(0.0, 0.04 * (1 if leg % 4 else -1))] * 40  # a 92 degree turn
+    for k, inc in enumerate(steps):
+        truth = om.arc_step(truth, om.biased_increment(inc, true_bias, loc.params.wheel_base_m)[0])
+        loc.predict(inc)
+        if k % 3 == 0:
+            loc.on_payout(math.hypot(truth[0], truth[1]) + rng.normal(0, 0.002), [(0.0, 0.0)], k)
+    (s, beta, delta), P = loc.bias
+    assert beta == pytest.approx(true_bias[1], abs=0.002)
+    assert math.sqrt(P[1, 1]) < 0.5 * math.sqrt(P0[1, 1])
+    assert math.hypot(loc.pose[0] - truth[0], loc.pose[1] - truth[1]) < 0.01
+    dr = loc.odometry_only_pose
+    assert math.hypot(dr[0] - truth[0], dr[1] - truth[1]) > 0.05  # dead reckoning is pure odometry
+
+
+def test_create1_distance_angle_frames_use_the_biases():
+    # Create 1 reports distance and angle per frame: the biases scale those (and the estimate is
+    # the biased one), dead reckoning takes them as they are.
+    create1 = load_profile("create1")
+    loc = Localizer(create1, CAL, (0.0, 0.0))
+    loc._ekf.x[BIAS] = (0.02, 0.0, 0.0)  # as if learnt: wheels 2 % long
+    frame = {19: 100, 20: 0}  # 100 mm straight ahead
+    loc.on_odometry(frame, 0.015)
+    assert loc.pose[0] == pytest.approx(1.02 * loc.odometry_only_pose[0])
+    assert loc.odometry_only_pose[0] == pytest.approx(0.1)  # scales 1 in CAL
+    # The pose covariance picks up the bias uncertainty (and stays the pose's 3x3).
+    assert loc.cov.shape == (3, 3) and loc.cov[0, 0] > 1e-4
 
 
 def _golden_run() -> Localizer:
@@ -181,13 +233,15 @@ def _golden_run() -> Localizer:
 
 
 # Pinned outputs of _golden_run (filterpy 2.0.0, numpy 2). A change here means the Kalman algebra
-# changed: find out why before re-pinning.
-GOLDEN_POSE = (5.196761034529432, 0.3485860596247744, 0.2500819509618696)
+# changed: find out why before re-pinning. (Re-pinned when the odometry biases joined the state:
+# the 1 % long right wheel is now partly learnt, s ≈ 0.003 and δ ≈ 0.002 of the true 0.005, 0.01.)
+GOLDEN_POSE = (5.196908074274699, 0.35808992110406734, 0.2559330913275772)
 GOLDEN_COV = [
-    [0.00040469049259605344, -0.0028362224945979574, -0.0006613263422929395],
-    [-0.0028362224945979574, 0.02306610113428318, 0.0052263054566212535],
-    [-0.0006613263422929395, 0.0052263054566212535, 0.0017355451383541385],
+    [0.0004518621412903566, -0.003064630577397107, -0.000718570465381057],
+    [-0.003064630577397107, 0.024106065849945273, 0.005510847636997105],
+    [-0.000718570465381057, 0.005510847636997105, 0.0018224471866229034],
 ]
+GOLDEN_BIAS = (0.0027613872296388424, 0.00019042477624836628, 0.0018645708802447162)
 GOLDEN_COUNTS = (56, 1, 36, 0)
 
 
@@ -197,6 +251,7 @@ def test_golden_numeric_run():
     assert (h.accepted_payout, h.rejected_payout, h.accepted_bearing, h.rejected_bearing) == GOLDEN_COUNTS
     np.testing.assert_allclose(loc.pose, GOLDEN_POSE, rtol=0, atol=1e-10)
     np.testing.assert_allclose(loc.cov, GOLDEN_COV, rtol=1e-8, atol=1e-14)
+    np.testing.assert_allclose(loc.bias[0], GOLDEN_BIAS, rtol=0, atol=1e-12)
 
 
 def _wrapped_run(
@@ -210,7 +265,19 @@ def _wrapped_run(
     real corner. Returns the localizer, the true pose, the true corner and the worst position error."""
     rng = np.random.default_rng(7)
     base, cell_corner = (0.0, 0.0), (1.0, 1.0)
-    cal = Calibration(sigma_payout_m=0.004, sigma_bearing_rad=0.012, k_dist=1e-4, k_rot=2e-4, k_slip=1e-4)
+    # The odometry here is exact and the calibration says so (no biases to learn): this is about
+    # the corner. (Circling 0.2 m past a free corner with 1% bias priors, the EKF drifts: the
+    # corner's walk and a wrong wheel scale explain the readings together.)
+    cal = Calibration(
+        sigma_payout_m=0.004,
+        sigma_bearing_rad=0.012,
+        k_dist=1e-4,
+        k_rot=2e-4,
+        k_slip=1e-4,
+        sigma_wheel_scale=0.0,
+        sigma_wheel_base=0.0,
+        sigma_wheel_diff=0.0,
+    )
     truth = (1.3, 0.6, math.pi / 2)
     loc = Localizer(PROFILE, cal, truth[:2], theta0=truth[2], sigma_xy0=0.003, sigma_theta0=0.005)
     params = om.OdometryParams("encoders", MPC, 0.235, 0.235)
@@ -254,11 +321,11 @@ def test_a_corner_keeps_what_it_learnt_while_the_cable_holds_it_and_after_it_let
     a, b = (1.0, 0.2), (1.6, -0.3)
     pts, _ = loc.track_corners([(0.0, 0.0), a], 0.1)
     assert loc.corner_estimate is not None and pts[-1] == a
-    loc._ekf.x[3] = 1.05  # as if measurements had moved it
+    loc._ekf.x[CORNER.start] = 1.05  # as if measurements had moved it
     # The cable wraps a second corner: the first stays in the cable with its estimate...
     pts, var = loc.track_corners([(0.0, 0.0), a, b], 0.1)
     assert pts[1] == pytest.approx((1.05, 0.2)) and pts[2] == b and var > 0.0
-    assert len(loc._ekf.x) == 5
+    assert len(loc._ekf.x) == N_STATE_CORNER
     # ... and is the state's corner again, as it was, when the cable unwraps from the second.
     pts, _ = loc.track_corners([(0.0, 0.0), a], 0.1)
     assert pts[-1] == pytest.approx((1.05, 0.2))
@@ -266,7 +333,7 @@ def test_a_corner_keeps_what_it_learnt_while_the_cable_holds_it_and_after_it_let
     # Let go of entirely, it leaves the state; the next wrap starts from what it learnt, a
     # little less sure of it, not from the cell corner.
     pts, _ = loc.track_corners([(0.0, 0.0)], 0.1)
-    assert loc.corner_estimate is None and len(loc._ekf.x) == 3
+    assert loc.corner_estimate is None and len(loc._ekf.x) == N_STATE
     pts, _ = loc.track_corners([(0.0, 0.0), a], 0.1)
     assert pts[-1] == pytest.approx((1.05, 0.2))
     (_, cov_again) = loc.corner_estimate

@@ -132,3 +132,74 @@ def test_predict_terms_is_bit_identical_to_the_separate_functions():
         assert moved == om.arc_step(pose, inc)
         assert np.array_equal(F, om.jacobian_state(pose, inc))
         assert np.array_equal(Q, om.process_noise(pose, inc, P2))
+
+
+BIASES = [(0.0, 0.0, 0.0), (0.012, -0.008, 0.003), (-0.02, 0.015, -0.004)]
+
+
+@pytest.mark.parametrize("bias", BIASES)
+@pytest.mark.parametrize("ds,dth", [(0.3, 0.7), (0.01, 1e-6), (0.0, 0.4), (-0.2, -2.5), (0.05, 0.0)])
+def test_biased_prediction_jacobians_against_finite_differences(ds, dth, bias):
+    pose = (0.4, -1.1, 3.0)
+    inc = om.Increment(ds, dth)
+    moved, F, F_bias, Q = om.predict_terms_biased(pose, bias, inc, P2)
+
+    def unwrapped(p, b):
+        out = om.arc_step(p, om.biased_increment(inc, b, P2.wheel_base_m)[0])
+        turn = om.biased_increment(inc, b, P2.wheel_base_m)[0].dtheta
+        return [out[0], out[1], p[2] + turn]
+
+    def f_state(v):
+        return unwrapped((v[0], v[1], v[2]), bias)
+
+    def f_bias(v):
+        return unwrapped(pose, (v[0], v[1], v[2]))
+
+    assert moved == om.arc_step(pose, om.biased_increment(inc, bias, P2.wheel_base_m)[0])
+    np.testing.assert_allclose(F, _fd_jacobian(f_state, pose), atol=1e-7)
+    np.testing.assert_allclose(F_bias, _fd_jacobian(f_bias, bias), atol=1e-6)
+    # The noise is the measured increment's slip, carried by the biased step's G.
+    G = om.jacobian_increment(pose, om.biased_increment(inc, bias, P2.wheel_base_m)[0])
+    vds, vdth = om.increment_noise(inc, P2)
+    np.testing.assert_allclose(Q, G @ np.diag([vds, vdth]) @ G.T, rtol=1e-12, atol=1e-18)
+    if bias == (0.0, 0.0, 0.0):  # no bias: exactly the unbiased prediction
+        moved0, F0, Q0 = om.predict_terms(pose, inc, P2)
+        assert moved == moved0 and np.array_equal(F, F0) and np.array_equal(Q, Q0)
+
+
+@pytest.mark.parametrize("bias", BIASES)
+def test_bias_increment_jacobian_against_finite_differences(bias):
+    inc = om.Increment(0.04, -0.3)
+
+    def f(v):
+        out = om.biased_increment(inc, (v[0], v[1], v[2]), 0.235)[0]
+        return [out.ds, out.dtheta]
+
+    J = om.biased_increment(inc, bias, 0.235)[1]
+    np.testing.assert_allclose(J, _fd_jacobian(f, bias), atol=1e-8)
+
+
+def test_biases_are_the_wheels_scale_base_and_difference():
+    # The biased increment is what the wheels make with scales 1 + s ∓ δ/2 and base b (1 + β).
+    s, beta, delta = 0.01, -0.02, 0.004
+    true = om.OdometryParams(
+        "encoders",
+        MPC,
+        0.235 * (1 + beta),
+        0.235,
+        scale_left=1 + s - delta / 2,
+        scale_right=1 + s + delta / 2,
+    )
+    for counts in [(100, 300), (-200, 200), (500, 500), (40, -10)]:
+        want = om.increment_from_counts(*counts, true)
+        got = om.biased_increment(om.increment_from_counts(*counts, P2), (s, beta, delta), 0.235)[0]
+        assert (got.ds, got.dtheta) == pytest.approx((want.ds, want.dtheta), abs=1e-15)
+    # Distance/angle (Create 1): the same map of what the firmware reports.
+    p1 = om.OdometryParams("distance_angle", 0.0, 0.235, 0.258)
+    dl, dr = 0.010, 0.016  # wheel travels in one frame, as the firmware counted them
+    dist_mm, angle = 1000 * (dl + dr) / 2, (dr - dl) / 0.258
+    got = om.biased_increment(om.increment_from_distance_angle(dist_mm, angle, p1), (s, beta, delta), 0.235)[
+        0
+    ]
+    tl, tr = (1 + s - delta / 2) * dl, (1 + s + delta / 2) * dr
+    assert (got.ds, got.dtheta) == pytest.approx(((tl + tr) / 2, (tr - tl) / (0.235 * (1 + beta))), abs=1e-15)

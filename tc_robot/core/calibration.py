@@ -22,14 +22,30 @@ FORMAT = 1
 
 # TOML section of each field (the file groups them; the dataclass is flat).
 _SECTIONS: dict[str, tuple[str, ...]] = {
-    "odometry": ("wheel_scale_left", "wheel_scale_right", "wheel_base_m", "k_dist", "k_rot", "k_slip"),
+    "odometry": (
+        "wheel_scale_left",
+        "wheel_scale_right",
+        "wheel_base_m",
+        "k_dist",
+        "k_rot",
+        "k_slip",
+        "sigma_wheel_scale",
+        "sigma_wheel_base",
+        "sigma_wheel_diff",
+        "k_bias",
+    ),
     "tether": ("reel_metres_per_tick", "bearing_offset_rad", "sigma_payout_m", "sigma_bearing_rad"),
     "filter": ("gate_sigmas",),
 }
 _OPTIONAL = {"wheel_base_m", "reel_metres_per_tick"}  # None = take the profile's value
 _POSITIVE = {"wheel_scale_left", "wheel_scale_right", "wheel_base_m", "reel_metres_per_tick"}
 _POSITIVE |= {"sigma_payout_m", "sigma_bearing_rad", "gate_sigmas"}
-_NON_NEGATIVE = {"k_dist", "k_rot", "k_slip"}
+_NON_NEGATIVE = {"k_dist", "k_rot", "k_slip", "k_bias"}
+# Priors of the odometry biases the EKF estimates: relative errors, so 0 (known exactly) up to a few
+# percent; beyond that the filter's linearisation of them (and a calibration) has failed.
+_BIAS_SIGMAS = {"sigma_wheel_scale", "sigma_wheel_base", "sigma_wheel_diff"}
+_NON_NEGATIVE |= _BIAS_SIGMAS
+MAX_BIAS_SIGMA = 0.1
 
 
 @dataclass(frozen=True)
@@ -44,6 +60,12 @@ class Calibration:
     k_dist: float = 2e-4  # var(ds) per metre travelled, m²/m
     k_rot: float = 2e-4  # var(dθ) per radian turned, rad²/rad
     k_slip: float = 1e-4  # var(dθ) per metre travelled, rad²/m
+    # 1σ of what the calibration leaves of each (fixed) odometry error, relative: the EKF's priors
+    # for the biases it estimates. 0 = known exactly (that bias stays 0).
+    sigma_wheel_scale: float = 0.01  # common scale of both wheels
+    sigma_wheel_base: float = 0.01  # wheel base
+    sigma_wheel_diff: float = 0.002  # right minus left scale
+    k_bias: float = 0.0  # how far each bias may drift: variance per metre of wheel travel, 1/m
     gate_sigmas: float = 3.0  # Mahalanobis gate, in sigmas (d² > gate² → reject)
     profile: str | None = None  # profile this was fitted for (informative)
     source: str = "<default>"
@@ -91,6 +113,10 @@ def _check_value(source: str, where: str, name: str, value: Any) -> float:
         raise ConfigError(source, where, f"must be >= 0, got {v}")
     if name.startswith("wheel_scale") and not 0.5 < v < 1.5:
         raise ConfigError(source, where, f"implausible wheel scale {v} (expected about 1)")
+    if name in _BIAS_SIGMAS and v > MAX_BIAS_SIGMA:
+        raise ConfigError(
+            source, where, f"implausible relative error {v} (expected at most {MAX_BIAS_SIGMA})"
+        )
     return v
 
 

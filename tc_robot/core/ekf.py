@@ -1,14 +1,19 @@
 """Localizer: EKF over the pose (x, y, θ) fusing wheel odometry with the tether payout and bearing.
 
-State x = (x, y, θ), θ wrapped to (-π, π]. Predict from each stream frame's odometry increment
-(odometry_model); two scalar measurements, each gated by its Mahalanobis distance before fusing:
+State x = (x, y, θ, s, β, δ[, cx, cy]), θ wrapped to (-π, π]: the pose, the odometry biases (wheel
+scale, wheel base, left/right difference: odometry_model), and a wrap corner while one is tracked
+(below). The biases are fixed for a run (tyres, floor, what the calibration missed), so they are
+states with the calibration's priors, not noise: each turn the same way, each straight leg, shows
+them again and the filter learns them, which leaves the random walk (k_*) only the real slip.
+Predict from each stream frame's odometry increment, corrected by the biases (odometry_model); two
+scalar measurements, each gated by its Mahalanobis distance before fusing:
 
 Payout (the taut cable's length from S over the planner's corners c_0 = S, ..., c_k):
     z = payout_m          h(x) = Σ|c_i+1 - c_i| + r,   r = |p - c_k|,  p = (x, y)
-    H = [(x - cx)/r, (y - cy)/r, 0]          R = σ_payout²
+    H = [(x - cx)/r, (y - cy)/r, 0, 0…]      R = σ_payout²
 Bearing (cable angle at the robot relative to heading; the cable leaves towards c_k):
     z = bearing_rad       h(x) = wrap(atan2(cy - y, cx - x) - θ)
-    H = [(cy - y)/r², -(cx - x)/r², -1]      R = σ_bearing²
+    H = [(cy - y)/r², -(cx - x)/r², -1, 0…]  R = σ_bearing²
 Both: y = wrap?(z - h), S = H P Hᵀ + R, d² = yᵀ S⁻¹ y (solve, not inv); reject when d² > gate².
 
 The payout alone only constrains the range from the last corner; the direction perpendicular to the
@@ -18,8 +23,8 @@ Wrap corners. The cable model wraps over obstacle CELLS, but a real obstacle rar
 the true wrap point lies somewhere inside them, up to a cell away from the cell corner. A corner
 error barely moves the payout (∂z/∂c = u_in - u_out, small for a slight bend) but turns the bearing
 by |Δc|/r, and fifty readings a second of the same bias pull the heading over. So when the caller
-hands in the cable's corners through `track_corners`, the last one joins the state,
-x = (x, y, θ, cx, cy), with the cell corner as its prior: payout and bearing then estimate it
+hands in the cable's corners through `track_corners`, the last one joins the state
+(CORNER), with the cell corner as its prior: payout and bearing then estimate it
 together with the pose (one landmark of EKF-SLAM). When the cable wraps further the corner leaves the
 state with its estimate and covariance, and comes back with them when the cable unwraps to it;
 a corner the cable lets go of is remembered (a little wider) for its next wrap. Its prior is the
@@ -48,6 +53,15 @@ Point = tuple[float, float]
 CornerPrior = Callable[[Point], tuple[np.ndarray, np.ndarray]]
 
 PKT_DISTANCE, PKT_ANGLE, PKT_LEFT_ENC, PKT_RIGHT_ENC = 19, 20, 43, 44
+
+# State layout. The biases sit right after the pose so that the state without a corner is always
+# x[:N_STATE] and a corner is appended (and dropped) at the end.
+POSE = slice(0, 3)
+THETA = 2
+BIAS = slice(3, 3 + om.N_BIAS)
+N_STATE = BIAS.stop  # without a corner
+CORNER = slice(N_STATE, N_STATE + 2)
+N_STATE_CORNER = CORNER.stop
 
 # A corner in the state may drift a little while the robot moves: where the cable model wraps a
 # cell and the real cable still runs straight (or the reverse), the best-fitting "corner" moves.
@@ -101,6 +115,15 @@ def nees(pose: Sequence[float], cov: np.ndarray, truth: Sequence[float], dims: s
     n = 2 if dims == "xy" else 3
     e = e[:n]
     return float(e @ np.linalg.solve(cov[:n, :n], e))
+
+
+def bias_prior_var(cal: Calibration) -> tuple[float, float, float]:
+    """Prior variances of the biases (s, β, δ), in odometry_model's order."""
+    var = [0.0] * om.N_BIAS
+    var[om.BIAS_SCALE] = cal.sigma_wheel_scale**2
+    var[om.BIAS_BASE] = cal.sigma_wheel_base**2
+    var[om.BIAS_DIFF] = cal.sigma_wheel_diff**2
+    return (var[0], var[1], var[2])
 
 
 def odometry_params(profile: Any, cal: Calibration) -> om.OdometryParams:
@@ -171,9 +194,12 @@ class Localizer:
         self.use_payout = use_payout
         self.use_bearing = use_bearing
         self._odo = FrameOdometry(profile, self.params, firmware)
-        x0 = np.array([float(base[0]), float(base[1]), om.wrap_angle(theta0)])
-        P0 = np.diag([sigma_xy0**2, sigma_xy0**2, sigma_theta0**2])
+        x0 = np.zeros(N_STATE)
+        x0[POSE] = (float(base[0]), float(base[1]), om.wrap_angle(theta0))
+        P0 = np.diag([sigma_xy0**2, sigma_xy0**2, sigma_theta0**2, *bias_prior_var(calibration)])
         self._ekf = EkfAdapter(x0, P0)
+        self._k_bias = calibration.k_bias
+        self._consider_bias_via_corner = True
         self._dr: om.Pose = (x0[0], x0[1], x0[2])  # dead reckoning, same calibration
         self._R_payout = np.array([[calibration.sigma_payout_m**2]])
         self._R_bearing = np.array([[calibration.sigma_bearing_rad**2]])
@@ -192,7 +218,7 @@ class Localizer:
         self._corner_rejects: dict[str, int] = {}
         self.corner_reseeds = 0
         self.t_last: float | None = None
-        # The wrap corner held in x[3:5] (its key), and the ones that left the state.
+        # The wrap corner held in x[CORNER] (its key), and the ones that left the state.
         self._corner: tuple[float, float] | None = None
         self._corner_store: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
         self._corner_learnt: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
@@ -206,19 +232,33 @@ class Localizer:
         self.predict(inc)
 
     def predict(self, inc: om.Increment) -> None:
-        """x ← f(x, u);  P ← F P Fᵀ + G M Gᵀ  (no motion, no growth)."""
+        """x ← f(x, u);  P ← F P Fᵀ + G M Gᵀ  (no motion, no growth).
+
+        The pose moves by the increment as the biases correct it; the biases and the corner stay
+        (each with its small random walk); dead reckoning takes the increment as it is.
+        """
         self._dr = om.arc_step(self._dr, inc)
         if inc.ds == 0.0 and inc.dtheta == 0.0:
             return
         x = self._ekf.x
         # As Python floats: the same IEEE arithmetic as on numpy scalars, several times faster.
         pose = (float(x[0]), float(x[1]), float(x[2]))
-        moved, F, Q = om.predict_terms(pose, inc, self.params)
-        x_new = np.array(moved)
-        if len(x) > 3:  # the corner does not move with the robot
-            F, Q = _pad(F, len(x), eye=True), _pad(Q, len(x))
-            Q[3, 3] = Q[4, 4] = CORNER_WALK_M2_PER_M * abs(inc.ds)
-            x_new = np.concatenate([x_new, x[3:]])
+        s, beta, delta = x[BIAS].tolist()
+        moved, F_pose, F_bias, Q_pose = om.predict_terms_biased(pose, (s, beta, delta), inc, self.params)
+        n = len(x)
+        F = np.eye(n)
+        F[POSE, POSE] = F_pose
+        F[POSE, BIAS] = F_bias
+        Q = np.zeros((n, n))
+        Q[POSE, POSE] = Q_pose
+        if self._k_bias > 0.0:
+            # Per metre of wheel travel: turning in place wears the biases in as much as driving.
+            travel = abs(inc.ds) + 0.5 * self.params.wheel_base_m * abs(inc.dtheta)
+            Q[BIAS, BIAS] = np.eye(om.N_BIAS) * (self._k_bias * travel)
+        if n > N_STATE:  # the corner does not move with the robot
+            Q[CORNER, CORNER] = np.eye(2) * (CORNER_WALK_M2_PER_M * abs(inc.ds))
+        x_new = x.copy()
+        x_new[POSE] = moved
         self._ekf.predict(x_new, F, Q)
 
     # --- wrap corners -------------------------------------------------------------------------
@@ -252,8 +292,8 @@ class Localizer:
             pts.append((float(mean[0]), float(mean[1])))
             covs.append(cov)
         if key is not None:
-            x = self._ekf.x
-            pts.append((float(x[3]), float(x[4])))
+            cx, cy = self._ekf.x[CORNER]
+            pts.append((float(cx), float(cy)))
         var = 0.0
         for i in range(1, len(pts) - 1):  # the earlier corners (the last is in the state)
             g = _unit(pts[i], pts[i - 1]) - _unit(pts[i + 1], pts[i])
@@ -265,19 +305,19 @@ class Localizer:
         """The wrap corner in the state and its 2x2 covariance (None when the cable runs from S)."""
         if self._corner is None:
             return None
-        x, P = self._ekf.x, self._ekf.P
-        return (float(x[3]), float(x[4])), P[3:5, 3:5].copy()
+        (cx, cy), P = self._ekf.x[CORNER], self._ekf.P
+        return (float(cx), float(cy)), P[CORNER, CORNER].copy()
 
     def _known_corner(self, key: tuple[float, float]) -> tuple[np.ndarray, np.ndarray] | None:
         return self._corner_store.get(key) or self._corner_learnt.get(key)
 
     def _stash_corner(self) -> tuple[np.ndarray, np.ndarray]:
-        """The corner in the state (if any) leaves it with what it knows: → the pose's x, P."""
+        """The corner in the state (if any) leaves it with what it knows: → the rest's x, P."""
         x, P = self._ekf.x.copy(), self._ekf.P.copy()
         if self._corner is not None:
-            self._corner_store[self._corner] = (x[3:5].copy(), P[3:5, 3:5].copy())
+            self._corner_store[self._corner] = (x[CORNER].copy(), P[CORNER, CORNER].copy())
             self._corner = None
-        return x[:3], P[:3, :3]
+        return x[:N_STATE], P[:N_STATE, :N_STATE]
 
     def _swap_corner(self, key: tuple[float, float] | None, prior: tuple[np.ndarray, np.ndarray]) -> None:
         x, P = self._stash_corner()
@@ -287,9 +327,9 @@ class Localizer:
             mean, cov = self._known_corner(key) or prior
             # Cross-covariances with the pose are not kept across a swap (slightly optimistic).
             x = np.concatenate([x, mean])
-            P5 = np.zeros((5, 5))
-            P5[:3, :3], P5[3:, 3:] = P, cov
-            P = P5
+            P_full = np.zeros((N_STATE_CORNER, N_STATE_CORNER))
+            P_full[:N_STATE, :N_STATE], P_full[CORNER, CORNER] = P, cov
+            P = P_full
         self._ekf.set_state(x, P)
 
     # --- measurements -------------------------------------------------------------------------
@@ -368,24 +408,29 @@ class Localizer:
     def _payout_terms(
         self, corners: Sequence[Point], extra_var: float, via_corner: bool
     ) -> tuple[float, np.ndarray, np.ndarray] | None:
-        hx, H = payout_model(self._ekf.x, corners)
-        if H is None:
+        x = self._ekf.x
+        hx, H_pose = payout_model(x, corners)
+        if H_pose is None:
             return None
-        if self._corner is not None:
+        H = np.zeros(len(x))
+        H[POSE] = H_pose
+        if self._corner is not None and via_corner:
             # ∂z/∂c = u(c - c_prev) - u(p - c) when the corner in the state is corners[-1].
-            Hc = _unit(corners[-1], corners[-2]) - H[:2] if via_corner else np.zeros(2)
-            H = np.concatenate([H, Hc])
+            H[CORNER] = _unit(corners[-1], corners[-2]) - H_pose[:2]
         R = self._R_payout if extra_var <= 0.0 else self._R_payout + extra_var
         return hx, H, R
 
     def _bearing_terms(
         self, last_corner: Point, via_corner: bool
     ) -> tuple[float, np.ndarray, np.ndarray] | None:
-        hx, H = bearing_model(self._ekf.x, last_corner)
-        if H is None:
+        x = self._ekf.x
+        hx, H_pose = bearing_model(x, last_corner)
+        if H_pose is None:
             return None
-        if self._corner is not None:  # the angle to c moves opposite to p
-            H = np.concatenate([H, -H[:2] if via_corner else np.zeros(2)])
+        H = np.zeros(len(x))
+        H[POSE] = H_pose
+        if self._corner is not None and via_corner:  # the angle to c moves opposite to p
+            H[CORNER] = -H_pose[:2]
         return hx, H, self._R_bearing
 
     def on_wall(self, normal: Point, offset: float, sigma: float, t: float) -> UpdateResult:
@@ -422,7 +467,7 @@ class Localizer:
         d2 = y * y / S  # yᵀ S⁻¹ y; for dim_z = 1 the solve is a division
         sigma = math.sqrt(S)
         self._nis_last, self._innovation_last = d2, y
-        via_corner = self._corner is not None and (H[3] != 0.0 or H[4] != 0.0)
+        via_corner = self._corner is not None and bool(H[CORNER].any())
         if d2 > self._gate2:
             self._counts[f"rejected_{kind}"] += 1
             if via_corner:
@@ -430,9 +475,15 @@ class Localizer:
             return UpdateResult(kind, False, y, d2, sigma, "gated")
         if via_corner:
             self._corner_rejects[kind] = 0
-        self._ekf.update(np.array([z]), np.array([hx]), H.reshape(1, -1), R, np.array([y]))
+        # Through a corner the state also estimates, the biases are only considered, not learnt:
+        # the corner's walk lets a wrong wheel scale and a corner wandering round the robot's
+        # path explain the readings together (a direction the readings barely see), and the EKF,
+        # linearised at its estimate, grows sure of it and drifts along it. Readings through known
+        # anchors (S, or corners taken as fixed) teach them.
+        consider = BIAS if via_corner and self._consider_bias_via_corner else None
+        self._ekf.update(np.array([z]), np.array([hx]), H.reshape(1, -1), R, np.array([y]), consider)
         x = self._ekf.x
-        x[2] = om.wrap_angle(x[2])  # filterpy has no state_add: wrap the heading ourselves
+        x[THETA] = om.wrap_angle(x[THETA])  # filterpy has no state_add: wrap the heading ourselves
         self._counts[f"accepted_{kind}"] += 1
         return UpdateResult(kind, True, y, d2, sigma)
 
@@ -446,9 +497,9 @@ class Localizer:
         self._corner_rejects = {}
         self.corner_reseeds += 1
         P = self._ekf.P.copy()
-        P[3:5, :] = 0.0
-        P[:, 3:5] = 0.0
-        P[3, 3] = P[4, 4] = CORNER_RESEED_SIGMA_M**2
+        P[CORNER, :] = 0.0
+        P[:, CORNER] = 0.0
+        P[CORNER, CORNER] = np.eye(2) * CORNER_RESEED_SIGMA_M**2
         self._ekf.set_state(self._ekf.x.copy(), P)
 
     # --- outputs ------------------------------------------------------------------------------
@@ -459,12 +510,18 @@ class Localizer:
 
     @property
     def cov(self) -> np.ndarray:
-        """The pose's 3x3 covariance (a wrap corner in the state is left out)."""
-        return self._ekf.P[:3, :3].copy()
+        """The pose's 3x3 covariance (the biases and a wrap corner in the state are left out)."""
+        return self._ekf.P[POSE, POSE].copy()
 
     @property
     def sigma_xy(self) -> float:
         return math.sqrt(max(float(np.linalg.eigvalsh(self._ekf.P[:2, :2])[-1]), 0.0))
+
+    @property
+    def bias(self) -> tuple[om.Bias, np.ndarray]:
+        """The odometry biases (s, β, δ) as estimated (odometry_model) and their 3x3 covariance."""
+        s, beta, delta = self._ekf.x[BIAS]
+        return (float(s), float(beta), float(delta)), self._ekf.P[BIAS, BIAS].copy()
 
     @property
     def odometry_only_pose(self) -> tuple[float, float, float]:
@@ -487,15 +544,19 @@ class Localizer:
         )
 
     def nees(self, truth: Sequence[float], dims: str = "xy") -> float:
-        return nees(self.pose, self._ekf.P[:3, :3], truth, dims)
+        return nees(self.pose, self._ekf.P[POSE, POSE], truth, dims)
 
     def reset(
         self, pose: Sequence[float], cov: np.ndarray | None = None, *, odometry_too: bool = True
     ) -> None:
-        """Re-seat the filter (e.g. docked at S); the encoder reference is kept."""
-        x = np.array([float(pose[0]), float(pose[1]), om.wrap_angle(float(pose[2]))])
-        P = np.diag([1e-4, 1e-4, 4e-4]) if cov is None else np.asarray(cov, dtype=float)
-        self._stash_corner()  # it re-enters on use
+        """Re-seat the pose (e.g. docked at S); the encoder reference and the biases are kept (they
+        belong to the robot, not to where it is), their correlation with the old pose is not."""
+        x_old, P_old = self._stash_corner()  # it re-enters on use
+        x = x_old.copy()
+        x[POSE] = (float(pose[0]), float(pose[1]), om.wrap_angle(float(pose[2])))
+        P = np.zeros((N_STATE, N_STATE))
+        P[POSE, POSE] = np.diag([1e-4, 1e-4, 4e-4]) if cov is None else np.asarray(cov, dtype=float)
+        P[BIAS, BIAS] = P_old[BIAS, BIAS]
         self._ekf.set_state(x, P)
         if odometry_too:
             self._dr = (x[0], x[1], x[2])
@@ -541,9 +602,3 @@ def _unit(a: Sequence[float], b: Sequence[float]) -> np.ndarray:
     dx, dy = float(a[0]) - float(b[0]), float(a[1]) - float(b[1])
     n = math.hypot(dx, dy)
     return np.array([dx / n, dy / n]) if n > 1e-12 else np.zeros(2)
-
-
-def _pad(M: np.ndarray, n: int, eye: bool = False) -> np.ndarray:
-    out = np.eye(n) if eye else np.zeros((n, n))
-    out[:3, :3] = M
-    return out

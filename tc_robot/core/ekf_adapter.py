@@ -53,8 +53,23 @@ class EkfAdapter:
         self._f.predict(u=np.asarray(x_new, dtype=float).reshape(-1, 1))
         self._f.P = _symmetric(self._f.P)
 
-    def update(self, z: np.ndarray, hx: np.ndarray, H: np.ndarray, R: np.ndarray, y: np.ndarray) -> None:
-        """One EKF update with a precomputed (already wrapped) residual y = z ⊖ h(x)."""
+    def update(
+        self,
+        z: np.ndarray,
+        hx: np.ndarray,
+        H: np.ndarray,
+        R: np.ndarray,
+        y: np.ndarray,
+        consider: slice | None = None,
+    ) -> None:
+        """One EKF update with a precomputed (already wrapped) residual y = z ⊖ h(x).
+
+        consider: states that this update must not move (a Schmidt "consider" update: their gain
+        rows are zero, their own covariance stays, and P stays the covariance of what we estimate).
+        """
+        if consider is not None:
+            self._consider_update(H, R, y, consider)
+            return
         y_col = np.asarray(y, dtype=float).reshape(-1, 1)
         hx_col = np.asarray(hx, dtype=float).reshape(-1, 1)
         self._f.dim_z = len(y_col)
@@ -66,6 +81,18 @@ class EkfAdapter:
             residual=lambda _z, _h: y_col,
         )
         self._f.P = _symmetric(self._f.P)
+
+    def _consider_update(self, H: np.ndarray, R: np.ndarray, y: np.ndarray, consider: slice) -> None:
+        # filterpy only has the optimal gain; with rows of it forced to zero the Joseph form
+        # (valid for any gain) gives the covariance: P' = (I - K H) P (I - K H)ᵀ + K R Kᵀ.
+        f = self._f
+        H = np.asarray(H, dtype=float).reshape(-1, f.dim_x)
+        PHt = f.P @ H.T
+        K = PHt @ np.linalg.inv(H @ PHt + R)
+        K[consider, :] = 0.0
+        f.x = f.x + K @ np.asarray(y, dtype=float).reshape(-1, 1)
+        I_KH = np.eye(f.dim_x) - K @ H
+        f.P = _symmetric(I_KH @ f.P @ I_KH.T + K @ R @ K.T)
 
 
 def _symmetric(P: np.ndarray) -> np.ndarray:

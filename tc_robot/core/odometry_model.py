@@ -16,6 +16,14 @@ c·ds with c = sinc(dθ/2) = sin(dθ/2)/(dθ/2), at heading φ = θ + dθ/2:
 Motion noise grows with distance and rotation, never with time spent parked:
     var(ds) = k_dist |ds|        var(dθ) = k_rot |dθ| + k_slip |ds|
     Q = G diag(var(ds), var(dθ)) Gᵀ,   G = ∂(x', y', θ')/∂(ds, dθ)
+
+Odometry biases (what a calibration leaves: fixed for a run, so not noise). b = (s, β, δ): the
+common wheel scale error s, the wheel base error β (true base = b (1 + β)) and the left/right
+difference δ, all relative to the calibrated values: dl = (1 + s - δ/2) dl₀, dr = (1 + s + δ/2) dr₀.
+In terms of the calibrated increment (ds₀, dθ₀), with dr₀ - dl₀ = b dθ₀:
+    ds = (1 + s) ds₀ + δ b dθ₀ / 4          dθ = ((1 + s) dθ₀ + δ ds₀ / b) / (1 + β)
+Distance/angle odometry (Create 1) is the same linear map of the wheel travels, so the same form
+holds there: s scales the distance, (1 + s)/(1 + β) the angle, δ turns a straight line.
 """
 
 from __future__ import annotations
@@ -63,6 +71,28 @@ def increment_from_distance_angle(distance_mm: float, angle_rad: float, p: Odome
     """angle_rad must already carry the firmware's angle-bug correction (oi.odometry helpers)."""
     s = 0.5 * (p.scale_left + p.scale_right)
     return Increment(s * distance_mm / 1000.0, s * angle_rad * p.firmware_wheel_base_m / p.wheel_base_m)
+
+
+# Index of each bias in b (and their count): the Localizer keeps them in its state in this order.
+BIAS_SCALE, BIAS_BASE, BIAS_DIFF = 0, 1, 2
+N_BIAS = 3
+Bias = tuple[float, float, float]
+
+
+def biased_increment(inc: Increment, bias: Bias, wheel_base_m: float) -> tuple[Increment, np.ndarray]:
+    """The increment the biases b make of a calibrated one, and J = ∂(ds, dθ)/∂b (2x3)."""
+    s, beta, delta = bias
+    ds0, dth0 = inc.ds, inc.dtheta
+    k = 1.0 / (1.0 + beta)
+    turn = (1.0 + s) * dth0 + delta * ds0 / wheel_base_m
+    out = Increment((1.0 + s) * ds0 + 0.25 * delta * wheel_base_m * dth0, turn * k)
+    J = np.array(
+        [
+            [ds0, 0.0, 0.25 * wheel_base_m * dth0],
+            [dth0 * k, -turn * k * k, ds0 * k / wheel_base_m],
+        ]
+    )
+    return out, J
 
 
 def _chord(dtheta: float) -> tuple[float, float]:
@@ -143,3 +173,21 @@ def predict_terms(pose: Pose, inc: Increment, p: OdometryParams) -> tuple[Pose, 
     cds = c * ds
     moved = (x + cds * cp, y + cds * sp, wrap_angle(th + inc.dtheta))
     return moved, _state_jacobian(cds, cp, sp), _noise(_increment_jacobian(c, dc, cp, sp, ds), inc, p)
+
+
+def predict_terms_biased(
+    pose: Pose, bias: Bias, inc: Increment, p: OdometryParams
+) -> tuple[Pose, np.ndarray, np.ndarray, np.ndarray]:
+    """predict_terms for the calibrated increment `inc` corrected by the biases b:
+    (f(pose, inc'), ∂f/∂pose, ∂f/∂b (3x3), Q), inc' = biased_increment(inc, b).
+
+    Q is the noise of the measured increment (the wheels' slip does not depend on b).
+    """
+    x, y, th = pose
+    inc_b, J = biased_increment(inc, bias, p.wheel_base_m)
+    ds = inc_b.ds
+    c, dc, cp, sp = _arc(th, inc_b)
+    cds = c * ds
+    moved = (x + cds * cp, y + cds * sp, wrap_angle(th + inc_b.dtheta))
+    G = _increment_jacobian(c, dc, cp, sp, ds)
+    return moved, _state_jacobian(cds, cp, sp), G @ J, _noise(G, inc, p)
