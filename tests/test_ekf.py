@@ -13,12 +13,11 @@ from tc_robot.core.calibration import Calibration
 from tc_robot.core.ekf import (
     BEARING_MAX_SIGMA_RAD,
     BIAS,
-    CORNER,
     CORNER_RELEARN_M,
     N_STATE,
-    N_STATE_CORNER,
     Localizer,
     bearing_model,
+    corner_slice,
     payout_model,
 )
 from tc_robot.core.profiles import load_profile
@@ -321,11 +320,13 @@ def test_a_corner_keeps_what_it_learnt_while_the_cable_holds_it_and_after_it_let
     a, b = (1.0, 0.2), (1.6, -0.3)
     pts, _ = loc.track_corners([(0.0, 0.0), a], 0.1)
     assert loc.corner_estimate is not None and pts[-1] == a
-    loc._ekf.x[CORNER.start] = 1.05  # as if measurements had moved it
-    # The cable wraps a second corner: the first stays in the cable with its estimate...
+    loc._ekf.x[corner_slice(0).start] = 1.05  # as if measurements had moved it
+    loc._ekf.P[0, corner_slice(0).start] = loc._ekf.P[corner_slice(0).start, 0] = 1e-5  # and tied to x
+    # The cable wraps a second corner: the first stays in the state with its estimate and its
+    # correlation with the pose (so it adds no payout variance of its own)...
     pts, var = loc.track_corners([(0.0, 0.0), a, b], 0.1)
-    assert pts[1] == pytest.approx((1.05, 0.2)) and pts[2] == b and var > 0.0
-    assert len(loc._ekf.x) == N_STATE_CORNER
+    assert pts[1] == pytest.approx((1.05, 0.2)) and pts[2] == b and var == 0.0
+    assert len(loc._ekf.x) == N_STATE + 4 and loc._ekf.P[0, corner_slice(0).start] == 1e-5
     # ... and is the state's corner again, as it was, when the cable unwraps from the second.
     pts, _ = loc.track_corners([(0.0, 0.0), a], 0.1)
     assert pts[-1] == pytest.approx((1.05, 0.2))
@@ -390,3 +391,43 @@ def test_a_corner_whose_readings_keep_failing_the_gate_is_reseeded_not_the_pose(
     assert math.hypot(cx - true_corner[0], cy - true_corner[1]) < 0.03
     assert math.hypot(loc.pose[0] - truth[0], loc.pose[1] - truth[1]) < 0.04
     assert worst < 0.05  # held tight to the wrong corner instead, the pose strays 7 cm
+
+
+def test_every_corner_of_the_cable_is_in_the_state_with_its_payout_jacobian():
+    # Wrapped twice: both corners are estimated, and the payout's H on each is ∂h/∂c.
+    loc = Localizer(PROFILE, CAL, (2.5, 1.0))
+    cable = [(0.0, 0.0), (1.0, 0.2), (1.6, 0.9)]
+    pts, var = loc.track_corners(cable, 0.05)
+    assert var == 0.0 and len(loc._ekf.x) == N_STATE + 4
+    _, H, _ = loc._payout_terms(pts, 0.0, True)
+    x = loc._ekf.x.copy()
+
+    def h(v):
+        c1, c2 = (
+            (v[corner_slice(0)][0], v[corner_slice(0)][1]),
+            (v[corner_slice(1)][0], v[corner_slice(1)][1]),
+        )
+        return payout_model(v, [cable[0], c1, c2])[0]
+
+    np.testing.assert_allclose(H, _fd(h, x), atol=1e-7)
+    # Taken as not yet wrapped at the last corner, the cable runs from the first: H there is
+    # zero and the first corner carries the range.
+    _, H2, _ = loc._payout_terms(pts[:-1], 0.0, False)
+    assert not H2[corner_slice(1)].any()
+    fd = _fd(lambda v: payout_model(v, [cable[0], (v[corner_slice(0)][0], v[corner_slice(0)][1])])[0], x)
+    np.testing.assert_allclose(H2, fd, atol=1e-7)
+
+
+def test_readings_through_a_corner_leave_the_biases_alone():
+    loc = Localizer(PROFILE, CAL, (0.0, 0.0))
+    _drive_out(loc, 4000)
+    pts, _ = loc.track_corners([(0.0, 0.0), (1.0, 0.3)], 0.05)
+    b0, Pb0 = loc.bias
+    x, y = loc.pose[:2]
+    assert loc.on_payout(math.hypot(1.0, 0.3) + math.hypot(x - 1.0, y - 0.3) + 0.01, pts, 1.0).accepted
+    b1, Pb1 = loc.bias
+    assert b1 == b0 and np.array_equal(Pb1, Pb0)
+    # From S they are learnt.
+    loc.track_corners([(0.0, 0.0)], 0.05)
+    assert loc.on_payout(x + 0.01, [(0.0, 0.0)], 2.0).accepted
+    assert loc.bias[0] != b0

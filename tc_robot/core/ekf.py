@@ -1,12 +1,12 @@
 """Localizer: EKF over the pose (x, y, θ) fusing wheel odometry with the tether payout and bearing.
 
-State x = (x, y, θ, s, β, δ[, cx, cy]), θ wrapped to (-π, π]: the pose, the odometry biases (wheel
-scale, wheel base, left/right difference: odometry_model), and a wrap corner while one is tracked
-(below). The biases are fixed for a run (tyres, floor, what the calibration missed), so they are
-states with the calibration's priors, not noise: each turn the same way, each straight leg, shows
-them again and the filter learns them, which leaves the random walk (k_*) only the real slip.
-Predict from each stream frame's odometry increment, corrected by the biases (odometry_model); two
-scalar measurements, each gated by its Mahalanobis distance before fusing:
+State x = (x, y, θ, s, β, δ, c₁x, c₁y, …), θ wrapped to (-π, π]: the pose, the odometry biases
+(wheel scale, wheel base, left/right difference: odometry_model), and the cable's wrap corners
+while it is wrapped (below). The biases are fixed for a run (tyres, floor, what the calibration
+missed), so they are states with the calibration's priors, not noise: each turn the same way, each
+straight leg, shows them again and the filter learns them, which leaves the random walk (k_*) only
+the real slip. Predict from each stream frame's odometry increment, corrected by the biases
+(odometry_model); two scalar measurements, each gated by its Mahalanobis distance before fusing:
 
 Payout (the taut cable's length from S over the planner's corners c_0 = S, ..., c_k):
     z = payout_m          h(x) = Σ|c_i+1 - c_i| + r,   r = |p - c_k|,  p = (x, y)
@@ -23,15 +23,16 @@ Wrap corners. The cable model wraps over obstacle CELLS, but a real obstacle rar
 the true wrap point lies somewhere inside them, up to a cell away from the cell corner. A corner
 error barely moves the payout (∂z/∂c = u_in - u_out, small for a slight bend) but turns the bearing
 by |Δc|/r, and fifty readings a second of the same bias pull the heading over. So when the caller
-hands in the cable's corners through `track_corners`, the last one joins the state
-(CORNER), with the cell corner as its prior: payout and bearing then estimate it
-together with the pose (one landmark of EKF-SLAM). When the cable wraps further the corner leaves the
-state with its estimate and covariance, and comes back with them when the cable unwraps to it;
-a corner the cable lets go of is remembered (a little wider) for its next wrap. Its prior is the
-caller's (the cell corner, or where the robot met the obstacle's faces). A corner whose readings
-keep failing the gate (the model wrapped a different corner of the real obstacle) is re-seeded
-wide, so that the cable moves it and not the pose; a bearing through a corner too uncertain for
-its distance is not fused (atan2 is far from linear over that spread).
+hands in the cable's corners through `track_corners`, each joins the state (corner_slice), with
+the cell corner as its prior: payout and bearing then estimate them together with the pose
+(landmarks of EKF-SLAM). A corner stays in the state, correlations and all, while the cable holds
+it: an earlier corner's error is the same at every reading, and fused as white noise on the payout
+fifty times a second it would be averaged away (the filter sure of a range it does not know). A
+corner the cable lets go of is remembered (a little wider) for its next wrap. Its prior is the
+caller's (the cell corner, or where the robot met the obstacle's faces). The last corner, whose
+readings keep failing the gate (the model wrapped a different corner of the real obstacle), is
+re-seeded wide, so that the cable moves it and not the pose; a bearing through a corner too
+uncertain for its distance is not fused (atan2 is far from linear over that spread).
 """
 
 from __future__ import annotations
@@ -54,14 +55,20 @@ CornerPrior = Callable[[Point], tuple[np.ndarray, np.ndarray]]
 
 PKT_DISTANCE, PKT_ANGLE, PKT_LEFT_ENC, PKT_RIGHT_ENC = 19, 20, 43, 44
 
-# State layout. The biases sit right after the pose so that the state without a corner is always
-# x[:N_STATE] and a corner is appended (and dropped) at the end.
+# State layout. The biases sit right after the pose so that the state without corners is always
+# x[:N_STATE]; the cable's wrap corners follow, two each, in the cable's order from S.
 POSE = slice(0, 3)
 THETA = 2
 BIAS = slice(3, 3 + om.N_BIAS)
-N_STATE = BIAS.stop  # without a corner
-CORNER = slice(N_STATE, N_STATE + 2)
-N_STATE_CORNER = CORNER.stop
+N_STATE = BIAS.stop  # without corners
+
+
+def corner_slice(j: int) -> slice:
+    """Where the cable's j-th wrap corner (0 = the one nearest S) is in the state."""
+    return slice(N_STATE + 2 * j, N_STATE + 2 * j + 2)
+
+
+CORNERS = slice(N_STATE, None)  # all of them
 
 # A corner in the state may drift a little while the robot moves: where the cable model wraps a
 # cell and the real cable still runs straight (or the reverse), the best-fitting "corner" moves.
@@ -78,6 +85,8 @@ CORNER_RELEARN_M = 0.03
 # Below this range from the last corner the payout/bearing Jacobians blow up (the cone tip of
 # |p - c|): skip such updates rather than fuse a linearisation that is wrong.
 MIN_RANGE_M = 0.05
+# Whether readings through the state's corners may move the odometry biases (see _fuse).
+BIAS_LEARNT_VIA_CORNERS = False
 # A bearing whose predicted spread is wider than this is not fused (see on_bearing).
 BEARING_MAX_SIGMA_RAD = 0.15
 
@@ -199,7 +208,6 @@ class Localizer:
         P0 = np.diag([sigma_xy0**2, sigma_xy0**2, sigma_theta0**2, *bias_prior_var(calibration)])
         self._ekf = EkfAdapter(x0, P0)
         self._k_bias = calibration.k_bias
-        self._consider_bias_via_corner = True
         self._dr: om.Pose = (x0[0], x0[1], x0[2])  # dead reckoning, same calibration
         self._R_payout = np.array([[calibration.sigma_payout_m**2]])
         self._R_bearing = np.array([[calibration.sigma_bearing_rad**2]])
@@ -218,10 +226,10 @@ class Localizer:
         self._corner_rejects: dict[str, int] = {}
         self.corner_reseeds = 0
         self.t_last: float | None = None
-        # The wrap corner held in x[CORNER] (its key), and the ones that left the state.
-        self._corner: tuple[float, float] | None = None
-        self._corner_store: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
-        self._corner_learnt: dict[tuple[float, float], tuple[np.ndarray, np.ndarray]] = {}
+        # The keys of the wrap corners in the state (in order), and what is known of the ones that
+        # left it.
+        self._corners: list[Point] = []
+        self._corner_learnt: dict[Point, tuple[np.ndarray, np.ndarray]] = {}
 
     # --- prediction ---------------------------------------------------------------------------
     def on_odometry(self, frame_values: Mapping[int, int], t: float) -> None:
@@ -255,8 +263,8 @@ class Localizer:
             # Per metre of wheel travel: turning in place wears the biases in as much as driving.
             travel = abs(inc.ds) + 0.5 * self.params.wheel_base_m * abs(inc.dtheta)
             Q[BIAS, BIAS] = np.eye(om.N_BIAS) * (self._k_bias * travel)
-        if n > N_STATE:  # the corner does not move with the robot
-            Q[CORNER, CORNER] = np.eye(2) * (CORNER_WALK_M2_PER_M * abs(inc.ds))
+        if n > N_STATE:  # the corners do not move with the robot
+            Q[CORNERS, CORNERS] = np.eye(n - N_STATE) * (CORNER_WALK_M2_PER_M * abs(inc.ds))
         x_new = x.copy()
         x_new[POSE] = moved
         self._ekf.predict(x_new, F, Q)
@@ -267,70 +275,78 @@ class Localizer:
     ) -> tuple[list[Point], float]:
         """The cable model's S and wrap corners (cell corners) → the corners as estimated.
 
-        The last corner is put into the state unless it is already there, with its prior: `prior`
-        maps a model corner to a mean and 2x2 covariance (or is a σ, isotropic about the corner
-        itself). Earlier corners keep the estimate they left with, or their prior. Returns the
-        corners to hand to on_payout/on_bearing, and the payout variance the earlier corners'
-        uncertainty adds (gᵀ P_c g per corner, g = u_in - u_out).
+        Every corner of the cable is in the state, in the cable's order: one that is not yet joins
+        it with what was learnt of it on an earlier wrap, or with its prior (`prior` maps a model
+        corner to a mean and 2x2 covariance, or is a σ, isotropic about the corner itself); one
+        the cable has let go of leaves it and is remembered, a little wider. Returns the corners
+        to hand to on_payout/on_bearing, and the payout variance their uncertainty adds beyond
+        the state's (none: all of it is in the state).
         """
-        prior_of = prior if callable(prior) else _isotropic(float(prior))
-        key = _corner_key(anchors[-1]) if len(anchors) > 1 else None
-        if key != self._corner:
-            self._swap_corner(key, prior_of(anchors[-1]))
-        if self._corner_store:
-            # A corner the cable has let go of is remembered, a little wider, for the next wrap:
-            # starting again from the cell corner would mean learning it again, and the first
-            # readings against a corner a cell off bend the pose.
-            live = {_corner_key(a) for a in anchors[1:]}
-            for k in [k for k in self._corner_store if k not in live]:
-                mean, cov = self._corner_store.pop(k)
-                self._corner_learnt[k] = (mean, cov + np.eye(2) * CORNER_RELEARN_M**2)
-        pts = [tuple(anchors[0])]
-        covs: list[np.ndarray] = [np.zeros((2, 2))]
-        for a in anchors[1:-1]:
-            mean, cov = self._known_corner(_corner_key(a)) or prior_of(a)
-            pts.append((float(mean[0]), float(mean[1])))
-            covs.append(cov)
-        if key is not None:
-            cx, cy = self._ekf.x[CORNER]
+        keys = [_corner_key(a) for a in anchors[1:]]
+        if keys != self._corners:
+            prior_of = prior if callable(prior) else _isotropic(float(prior))
+            self._retrack(keys, anchors[1:], prior_of)
+        x = self._ekf.x
+        pts = [(float(anchors[0][0]), float(anchors[0][1]))]
+        for j in range(len(keys)):
+            cx, cy = x[corner_slice(j)]
             pts.append((float(cx), float(cy)))
-        var = 0.0
-        for i in range(1, len(pts) - 1):  # the earlier corners (the last is in the state)
-            g = _unit(pts[i], pts[i - 1]) - _unit(pts[i + 1], pts[i])
-            var += float(g @ covs[i] @ g)
-        return pts, var
+        return pts, 0.0
 
     @property
     def corner_estimate(self) -> tuple[Point, np.ndarray] | None:
-        """The wrap corner in the state and its 2x2 covariance (None when the cable runs from S)."""
-        if self._corner is None:
+        """The cable's last wrap corner and its 2x2 covariance (None when the cable runs from S)."""
+        if not self._corners:
             return None
-        (cx, cy), P = self._ekf.x[CORNER], self._ekf.P
-        return (float(cx), float(cy)), P[CORNER, CORNER].copy()
+        sl = corner_slice(len(self._corners) - 1)
+        (cx, cy), P = self._ekf.x[sl], self._ekf.P
+        return (float(cx), float(cy)), P[sl, sl].copy()
 
-    def _known_corner(self, key: tuple[float, float]) -> tuple[np.ndarray, np.ndarray] | None:
-        return self._corner_store.get(key) or self._corner_learnt.get(key)
+    def _retrack(self, keys: list[Point], model: Sequence[Point], prior_of: CornerPrior) -> None:
+        """Make the state's corners `keys` (in order), keeping what is known of those already in.
 
-    def _stash_corner(self) -> tuple[np.ndarray, np.ndarray]:
-        """The corner in the state (if any) leaves it with what it knows: → the rest's x, P."""
+        A corner stays in the state, with its correlations, for as long as the cable holds it:
+        the earlier ones of a cable wrapped several times over are as uncertain as the last,
+        and their error is the same at every reading (fused as noise it would be averaged away).
+        """
+        x, P = self._ekf.x, self._ekf.P
+        old = {k: j for j, k in enumerate(self._corners)}
+        for k, j in old.items():
+            if k not in keys:
+                # A corner the cable has let go of is remembered, a little wider, for the next
+                # wrap: starting again from the cell corner would mean learning it again, and the
+                # first readings against a corner a cell off bend the pose.
+                sl = corner_slice(j)
+                self._corner_learnt[k] = (x[sl].copy(), P[sl, sl] + np.eye(2) * CORNER_RELEARN_M**2)
+        n = N_STATE + 2 * len(keys)
+        x_new, P_new = np.zeros(n), np.zeros((n, n))
+        src, dst = list(range(N_STATE)), list(range(N_STATE))  # what is carried over, and where
+        for j, (k, q) in enumerate(zip(keys, model, strict=True)):
+            sl = corner_slice(j)
+            if k in old:
+                i = corner_slice(old[k])
+                src += [i.start, i.start + 1]
+                dst += [sl.start, sl.start + 1]
+            else:
+                # A corner joining the state starts uncorrelated with the pose (slightly
+                # optimistic when it was learnt on an earlier wrap).
+                mean, cov = self._corner_learnt.get(k) or prior_of(q)
+                x_new[sl], P_new[sl, sl] = mean, cov
+        x_new[dst] = x[src]
+        P_new[np.ix_(dst, dst)] = P[np.ix_(src, src)]
+        if (keys[-1:] or None) != (self._corners[-1:] or None):
+            self._corner_rejects = {}
+        self._corners = keys
+        self._ekf.set_state(x_new, P_new)
+
+    def _forget_corners(self) -> tuple[np.ndarray, np.ndarray]:
+        """Every corner leaves the state, remembered as it is: → the rest's x, P."""
         x, P = self._ekf.x.copy(), self._ekf.P.copy()
-        if self._corner is not None:
-            self._corner_store[self._corner] = (x[CORNER].copy(), P[CORNER, CORNER].copy())
-            self._corner = None
+        for j, k in enumerate(self._corners):
+            sl = corner_slice(j)
+            self._corner_learnt[k] = (x[sl].copy(), P[sl, sl].copy())
+        self._corners = []
         return x[:N_STATE], P[:N_STATE, :N_STATE]
-
-    def _swap_corner(self, key: tuple[float, float] | None, prior: tuple[np.ndarray, np.ndarray]) -> None:
-        x, P = self._stash_corner()
-        self._corner = key
-        self._corner_rejects = {}
-        if key is not None:
-            mean, cov = self._known_corner(key) or prior
-            # Cross-covariances with the pose are not kept across a swap (slightly optimistic).
-            x = np.concatenate([x, mean])
-            P_full = np.zeros((N_STATE_CORNER, N_STATE_CORNER))
-            P_full[:N_STATE, :N_STATE], P_full[CORNER, CORNER] = P, cov
-            P = P_full
-        self._ekf.set_state(x, P)
 
     # --- measurements -------------------------------------------------------------------------
     def on_payout(
@@ -414,9 +430,13 @@ class Localizer:
             return None
         H = np.zeros(len(x))
         H[POSE] = H_pose
-        if self._corner is not None and via_corner:
-            # ∂z/∂c = u(c - c_prev) - u(p - c) when the corner in the state is corners[-1].
-            H[CORNER] = _unit(corners[-1], corners[-2]) - H_pose[:2]
+        used = len(corners) - 1  # the state's corners the cable runs over (all, or all but the last)
+        if used == len(self._corners) - (0 if via_corner else 1):
+            # ∂z/∂c_j = u(c_j - c_j-1) - u(c_j+1 - c_j), the robot being the last c_j+1.
+            for j in range(used - 1):
+                H[corner_slice(j)] = _unit(corners[j + 1], corners[j]) - _unit(corners[j + 2], corners[j + 1])
+            if used:
+                H[corner_slice(used - 1)] = _unit(corners[-1], corners[-2]) - H_pose[:2]
         R = self._R_payout if extra_var <= 0.0 else self._R_payout + extra_var
         return hx, H, R
 
@@ -429,8 +449,9 @@ class Localizer:
             return None
         H = np.zeros(len(x))
         H[POSE] = H_pose
-        if self._corner is not None and via_corner:  # the angle to c moves opposite to p
-            H[CORNER] = -H_pose[:2]
+        j = len(self._corners) - (1 if via_corner else 2)  # the corner the cable leaves from
+        if j >= 0:  # the angle to c moves opposite to p
+            H[corner_slice(j)] = -H_pose[:2]
         return hx, H, self._R_bearing
 
     def on_wall(self, normal: Point, offset: float, sigma: float, t: float) -> UpdateResult:
@@ -467,7 +488,9 @@ class Localizer:
         d2 = y * y / S  # yᵀ S⁻¹ y; for dim_z = 1 the solve is a division
         sigma = math.sqrt(S)
         self._nis_last, self._innovation_last = d2, y
-        via_corner = self._corner is not None and bool(H[CORNER].any())
+        # Through the last corner (what re-seeding is about) / through any corner of the state.
+        via_corner = bool(self._corners) and bool(H[corner_slice(len(self._corners) - 1)].any())
+        via_any = bool(H[CORNERS].any())
         if d2 > self._gate2:
             self._counts[f"rejected_{kind}"] += 1
             if via_corner:
@@ -478,9 +501,9 @@ class Localizer:
         # Through a corner the state also estimates, the biases are only considered, not learnt:
         # the corner's walk lets a wrong wheel scale and a corner wandering round the robot's
         # path explain the readings together (a direction the readings barely see), and the EKF,
-        # linearised at its estimate, grows sure of it and drifts along it. Readings through known
-        # anchors (S, or corners taken as fixed) teach them.
-        consider = BIAS if via_corner and self._consider_bias_via_corner else None
+        # linearised at its estimate, grows sure of it and drifts along it. Readings of the cable
+        # straight from S teach them.
+        consider = BIAS if via_any and not BIAS_LEARNT_VIA_CORNERS else None
         self._ekf.update(np.array([z]), np.array([hx]), H.reshape(1, -1), R, np.array([y]), consider)
         x = self._ekf.x
         x[THETA] = om.wrap_angle(x[THETA])  # filterpy has no state_add: wrap the heading ourselves
@@ -497,9 +520,10 @@ class Localizer:
         self._corner_rejects = {}
         self.corner_reseeds += 1
         P = self._ekf.P.copy()
-        P[CORNER, :] = 0.0
-        P[:, CORNER] = 0.0
-        P[CORNER, CORNER] = np.eye(2) * CORNER_RESEED_SIGMA_M**2
+        sl = corner_slice(len(self._corners) - 1)
+        P[sl, :] = 0.0
+        P[:, sl] = 0.0
+        P[sl, sl] = np.eye(2) * CORNER_RESEED_SIGMA_M**2
         self._ekf.set_state(self._ekf.x.copy(), P)
 
     # --- outputs ------------------------------------------------------------------------------
@@ -551,7 +575,7 @@ class Localizer:
     ) -> None:
         """Re-seat the pose (e.g. docked at S); the encoder reference and the biases are kept (they
         belong to the robot, not to where it is), their correlation with the old pose is not."""
-        x_old, P_old = self._stash_corner()  # it re-enters on use
+        x_old, P_old = self._forget_corners()  # they re-enter on use
         x = x_old.copy()
         x[POSE] = (float(pose[0]), float(pose[1]), om.wrap_angle(float(pose[2])))
         P = np.zeros((N_STATE, N_STATE))
