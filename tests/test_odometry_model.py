@@ -142,7 +142,8 @@ BIASES = [(0.0, 0.0, 0.0), (0.012, -0.008, 0.003), (-0.02, 0.015, -0.004)]
 def test_biased_prediction_jacobians_against_finite_differences(ds, dth, bias):
     pose = (0.4, -1.1, 3.0)
     inc = om.Increment(ds, dth)
-    moved, F, F_bias, Q = om.predict_terms_biased(pose, bias, inc, P2)
+    moved, F_all, Q = om.predict_terms_biased(pose, bias, inc, P2)
+    F, F_bias = F_all[:, :3], F_all[:, 3:]
 
     def unwrapped(p, b):
         out = om.arc_step(p, om.biased_increment(inc, b, P2.wheel_base_m)[0])
@@ -155,16 +156,20 @@ def test_biased_prediction_jacobians_against_finite_differences(ds, dth, bias):
     def f_bias(v):
         return unwrapped(pose, (v[0], v[1], v[2]))
 
-    assert moved == om.arc_step(pose, om.biased_increment(inc, bias, P2.wheel_base_m)[0])
+    biased, J = om.biased_increment(inc, bias, P2.wheel_base_m)
+    assert moved == pytest.approx(om.arc_step(pose, biased), abs=1e-15)
+    G = om.jacobian_increment(pose, biased)
+    np.testing.assert_allclose(F_bias, G @ J, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(F, _fd_jacobian(f_state, pose), atol=1e-7)
     np.testing.assert_allclose(F_bias, _fd_jacobian(f_bias, bias), atol=1e-6)
     # The noise is the measured increment's slip, carried by the biased step's G.
     G = om.jacobian_increment(pose, om.biased_increment(inc, bias, P2.wheel_base_m)[0])
     vds, vdth = om.increment_noise(inc, P2)
     np.testing.assert_allclose(Q, G @ np.diag([vds, vdth]) @ G.T, rtol=1e-12, atol=1e-18)
-    if bias == (0.0, 0.0, 0.0):  # no bias: exactly the unbiased prediction
+    if bias == (0.0, 0.0, 0.0):  # no bias: the unbiased prediction
         moved0, F0, Q0 = om.predict_terms(pose, inc, P2)
-        assert moved == moved0 and np.array_equal(F, F0) and np.array_equal(Q, Q0)
+        assert moved == moved0 and np.array_equal(F, F0)
+        np.testing.assert_allclose(Q, Q0, rtol=1e-12, atol=1e-18)
 
 
 @pytest.mark.parametrize("bias", BIASES)

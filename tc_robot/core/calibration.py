@@ -55,11 +55,12 @@ class Calibration:
     wheel_base_m: float | None = None  # None = the profile's
     reel_metres_per_tick: float | None = None  # None = 1 / profile.tether.ticks_per_metre
     bearing_offset_rad: float = 0.0  # added to the reel's raw bearing
-    sigma_payout_m: float = 0.005  # payout measurement noise (1σ) incl. cable sag/stretch
-    sigma_bearing_rad: float = 0.015
-    k_dist: float = 2e-4  # var(ds) per metre travelled, m²/m
-    k_rot: float = 2e-4  # var(dθ) per radian turned, rad²/rad
-    k_slip: float = 1e-4  # var(dθ) per metre travelled, rad²/m
+    sigma_payout_m: float = 0.003  # payout measurement noise (1σ) incl. cable sag/stretch
+    sigma_bearing_rad: float = 0.012
+    # Random slip only (the fixed errors are the biases below): as calibration/default.toml.
+    k_dist: float = 2e-5  # var(ds) per metre travelled, m²/m
+    k_rot: float = 5e-6  # var(dθ) per radian turned, rad²/rad
+    k_slip: float = 3.6e-5  # var(dθ) per metre travelled, rad²/m
     # 1σ of what the calibration leaves of each (fixed) odometry error, relative: the EKF's priors
     # for the biases it estimates. 0 = known exactly (that bias stays 0).
     sigma_wheel_scale: float = 0.01  # common scale of both wheels
@@ -239,7 +240,7 @@ def with_values(cal: Calibration, **changes: Any) -> Calibration:
 # Minimised: Σ (r/σ)² by Gauss-Newton; 1σ = sqrt(diag((JᵀJ)⁻¹) · χ²/(N - n)).
 
 MIN_FIT_RANGE_M = 0.3  # closer to S the cable direction (bearing) is ill-defined
-PAYOUT_SIGMA_FLOOR_M = 0.005  # the EKF also sees reel/frame timing skew, not just encoder noise
+PAYOUT_SIGMA_FLOOR_M = 0.003  # the EKF also sees reel/frame timing skew, not just encoder noise
 BEARING_SIGMA_FLOOR_RAD = 0.01
 
 

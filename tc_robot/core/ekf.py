@@ -252,11 +252,10 @@ class Localizer:
         # As Python floats: the same IEEE arithmetic as on numpy scalars, several times faster.
         pose = (float(x[0]), float(x[1]), float(x[2]))
         s, beta, delta = x[BIAS].tolist()
-        moved, F_pose, F_bias, Q_pose = om.predict_terms_biased(pose, (s, beta, delta), inc, self.params)
+        moved, F_top, Q_pose = om.predict_terms_biased(pose, (s, beta, delta), inc, self.params)
         n = len(x)
         F = np.eye(n)
-        F[POSE, POSE] = F_pose
-        F[POSE, BIAS] = F_bias
+        F[POSE, :N_STATE] = F_top  # ∂pose'/∂(pose, biases); the rest stays put
         Q = np.zeros((n, n))
         Q[POSE, POSE] = Q_pose
         if self._k_bias > 0.0:
@@ -489,8 +488,10 @@ class Localizer:
         sigma = math.sqrt(S)
         self._nis_last, self._innovation_last = d2, y
         # Through the last corner (what re-seeding is about) / through any corner of the state.
-        via_corner = bool(self._corners) and bool(H[corner_slice(len(self._corners) - 1)].any())
-        via_any = bool(H[CORNERS].any())
+        via_corner = via_any = False
+        if self._corners:
+            via_corner = bool(H[corner_slice(len(self._corners) - 1)].any())
+            via_any = bool(H[CORNERS].any())
         if d2 > self._gate2:
             self._counts[f"rejected_{kind}"] += 1
             if via_corner:

@@ -177,17 +177,46 @@ def predict_terms(pose: Pose, inc: Increment, p: OdometryParams) -> tuple[Pose, 
 
 def predict_terms_biased(
     pose: Pose, bias: Bias, inc: Increment, p: OdometryParams
-) -> tuple[Pose, np.ndarray, np.ndarray, np.ndarray]:
+) -> tuple[Pose, np.ndarray, np.ndarray]:
     """predict_terms for the calibrated increment `inc` corrected by the biases b:
-    (f(pose, inc'), ∂f/∂pose, ∂f/∂b (3x3), Q), inc' = biased_increment(inc, b).
+    (f(pose, inc'), ∂f/∂(pose, b) (3x6), Q), inc' = biased_increment(inc, b).
 
-    Q is the noise of the measured increment (the wheels' slip does not depend on b).
+    Q is the noise of the measured increment (the wheels' slip does not depend on b), carried
+    through the biased step. Written out in floats: this runs every stream frame, and the 2x3
+    and 3x3 products as numpy calls cost more than the arithmetic.
     """
     x, y, th = pose
-    inc_b, J = biased_increment(inc, bias, p.wheel_base_m)
-    ds = inc_b.ds
-    c, dc, cp, sp = _arc(th, inc_b)
+    s, beta, delta = bias
+    b = p.wheel_base_m
+    ds0, dth0 = inc.ds, inc.dtheta
+    k = 1.0 / (1.0 + beta)
+    turn = (1.0 + s) * dth0 + delta * ds0 / b
+    ds, dth = (1.0 + s) * ds0 + 0.25 * delta * b * dth0, turn * k
+    c, dc = _chord(dth)
+    phi = th + 0.5 * dth
+    cp, sp = math.cos(phi), math.sin(phi)
     cds = c * ds
-    moved = (x + cds * cp, y + cds * sp, wrap_angle(th + inc_b.dtheta))
-    G = _increment_jacobian(c, dc, cp, sp, ds)
-    return moved, _state_jacobian(cds, cp, sp), G @ J, _noise(G, inc, p)
+    moved = (x + cds * cp, y + cds * sp, wrap_angle(th + dth))
+    # G = ∂f/∂(ds, dθ) (its last row is (0, 1)) and J = ∂(ds, dθ)/∂b (J[0][1] = 0).
+    g00, g01 = c * cp, ds * (dc * cp - 0.5 * c * sp)
+    g10, g11 = c * sp, ds * (dc * sp + 0.5 * c * cp)
+    j00, j02 = ds0, 0.25 * b * dth0
+    j10, j11, j12 = dth0 * k, -turn * k * k, ds0 * k / b
+    F = np.array(
+        [
+            [1.0, 0.0, -cds * sp, g00 * j00 + g01 * j10, g01 * j11, g00 * j02 + g01 * j12],
+            [0.0, 1.0, cds * cp, g10 * j00 + g11 * j10, g11 * j11, g10 * j02 + g11 * j12],
+            [0.0, 0.0, 1.0, j10, j11, j12],
+        ]
+    )
+    vds, vdth = increment_noise(inc, p)
+    q01 = vds * g00 * g10 + vdth * g01 * g11
+    q02, q12 = vdth * g01, vdth * g11
+    Q = np.array(
+        [
+            [vds * g00 * g00 + vdth * g01 * g01, q01, q02],
+            [q01, vds * g10 * g10 + vdth * g11 * g11, q12],
+            [q02, q12, vdth],
+        ]
+    )
+    return moved, F, Q
