@@ -80,7 +80,8 @@ def _rms(e: list[float]) -> float:
     return math.sqrt(sum(v * v for v in e) / len(e)) if e else math.nan
 
 
-def _nees_in_band(states: list[dict[str, Any]], truth: list[tuple[float, float, float]]) -> list[bool]:
+def _nees_sides(states: list[dict[str, Any]], truth: list[tuple[float, float, float]]) -> list[int]:
+    """Per record: 0 inside the band, -1 below it, +1 above it."""
     tt = np.array([p[0] for p in truth])
     out = []
     for s in states:
@@ -88,7 +89,7 @@ def _nees_in_band(states: list[dict[str, Any]], truth: list[tuple[float, float, 
         e = np.array([s["x"] - truth[i][1], s["y"] - truth[i][2]])
         P = np.array(s["cov"])[:2, :2]
         n = float(e @ np.linalg.solve(P, e))
-        out.append(NEES_BAND_2DOF[0] <= n <= NEES_BAND_2DOF[1])
+        out.append(-1 if n < NEES_BAND_2DOF[0] else 1 if n > NEES_BAND_2DOF[1] else 0)
     return out
 
 
@@ -129,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
     cost = math.nan
     print(
         f"{'world':<16}{'seed':>5}{'odom rms':>10}{'payout rms':>12}{'+bearing rms':>14}{'odom final':>12}"
-        f"{'payout fin':>12}{'+bear fin':>11}{'coverage':>10}"
+        f"{'payout fin':>12}{'+bear fin':>11}{'coverage':>10}{'nees in':>9}{'below':>7}{'above':>7}"
     )
     for name in [w.strip() for w in args.worlds.split(",") if w.strip()]:
         world = load_world(name)
@@ -148,13 +149,17 @@ def run(args: argparse.Namespace) -> int:
             odo_all += e_odo
             pay_all += e_pay
             both_all += e_both
-            nees += _nees_in_band(bcap.states, bcap.truth)
+            row_nees = _nees_sides(bcap.states, bcap.truth)
+            nees += [v == 0 for v in row_nees]
+            # The run's share inside the band, and below it (cautious) or above (over-confident).
+            share = [sum(1 for v in row_nees if v == k) / max(len(row_nees), 1) for k in (0, -1, 1)]
             if math.isnan(cost):
                 cost = _frame_cost_us(bcap, profile, cal, world.base)
             rows.append((name, seed))
             print(
                 f"{name:<16}{seed:>5}{_rms(e_odo):>10.4f}{_rms(e_pay):>12.4f}{_rms(e_both):>14.4f}"
                 f"{e_odo[-1]:>12.4f}{e_pay[-1]:>12.4f}{e_both[-1]:>11.4f}{bres.report['coverage']:>10.3f}"
+                f"{share[0]:>9.3f}{share[1]:>7.3f}{share[2]:>7.3f}"
             )
     D = load_world(rows[0][0]).cell_size
     summary = {
