@@ -175,6 +175,32 @@ def test_fig6_goes_home_once(fig6):
     assert run.report["coverage"] == 1.0
 
 
+def _out_and_back(events):
+    """(where, to) for each retreat to S followed at once by travel back to within two cells of
+    where the retreat began: the trip home and out again for a cell next door."""
+    moves = [e for e in events if e.kind in ("travel", "retreat")]
+    here, out = (0, 0), []
+    for e, nxt in zip(moves, [*moves[1:], None], strict=True):
+        if e.kind == "retreat" and e.path[-1] == (0, 0) and nxt is not None and nxt.kind == "travel":
+            if abs(nxt.target[0] - here[0]) + abs(nxt.target[1] - here[1]) <= 2:
+                out.append((here, nxt.target))
+        if e.path:
+            here = tuple(e.path[-1])
+    return out
+
+
+@pytest.mark.parametrize("seed,kind", [(204, "polygons"), (208, "internal")])
+def test_no_trip_home_and_out_for_a_cell_next_door(seed, kind):
+    # The near cells of the current sub-list want the cable the other way round an obstacle (it
+    # would arrive too long), while a stacked corridor's cell is reached directly: that one comes
+    # first. The sub-list-only order went to S and out again for the cell next door, twice in each
+    # of these worlds (polygons 204: (7, -17) -> S -> (7, -16), 47 steps; l/nD 2.04, now 1.68).
+    run = run_ideal(random_world(seed, kind), "tc")
+    rep = run.report
+    assert rep["coverage"] == 1.0 and rep["returned_to_base"] and rep["cable_crossings"] == 0
+    assert _out_and_back(run.events) == []
+
+
 def test_only_the_new_saddle_line_is_a_boundary_until_its_retreat(monkeypatch):
     # When the loop round B2 closes, B2's saddle line bars travel until the robot has retreated
     # across it; B1's line, retreated across long ago, does not (going round it cost 31 steps

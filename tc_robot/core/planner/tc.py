@@ -15,8 +15,10 @@ retreated across it (paper step 3.4; after that the cable check guards the cross
 
 Split cells: covering a cell that breaks the current corridor's frontier (its open and unreachable
 cells, 8-connected) into more pieces; the nearest piece is continued, the others stacked. Pieces
-that touch again merge. Next cell: the current sub-list's cell nearest by travel, the lowest V̄ of
-those as near (see `_candidates`).
+that touch again merge. Next sub-list: the one whose nearest open cell is nearest (the current one
+on ties; see `_current_corridor`). Next cell: that sub-list's cell nearest by travel, the lowest V̄
+of those as near (see `_candidates`); if every near one wants a retreat first and no new saddle
+line is pending, a stacked sub-list's cell reached directly (see `_plan_to`).
 
 Every move is checked against the planner's own cable model: a Cable over every cell not known to be
 free (unknown cells count as blocked, so the model only lies in known free space and the true cable,
@@ -469,34 +471,29 @@ class TCPlanner:
                     self.stack.append(self._new_corridor())
                     stack_set = set(self.stack)
                 self.label[c] = self.stack[-1]
-        popped = False
         while self.stack:
             cid = self.stack[-1]
             if any(self.label.get(c) == cid and c not in self.deferred for c in self.open):
                 break
             self.stack.pop()
-            popped = True
         if not self.stack:
             return None
-        if popped and len(self.stack) > 1:
-            # The paper returns to the last split cell; which stacked corridor comes next is open.
-            # The one whose nearest open cell is closest now costs the least travel (corridors far
-            # from here are as far whichever comes first); recency breaks ties (stack order).
+        if len(self.stack) > 1:
+            # Which sub-list comes next is open in the paper (it returns to the last split cell
+            # once a corridor is done). The one whose nearest open cell is closest costs the least
+            # travel, and that holds at every decision, not only when a corridor is finished: the
+            # robot goes on in the current sub-list while it is as near as any (the top of the
+            # stack wins ties, then recency), and otherwise does not walk past a stacked
+            # corridor's cell to reach a farther one of its own, to walk back for it later.
+            # (Switching only when a corridor was done: 160 random worlds l/nD 1.526 -> 1.522.)
             dist = bfs(self.cell, self._covered, self._edge_ok)
-            best = None
-            for pos, cid in enumerate(self.stack):
-                steps = min(
-                    (
-                        self._steps_to(c, dist)
-                        for c in self.open
-                        if self.label.get(c) == cid and c not in self.deferred
-                    ),
-                    default=math.inf,
-                )
-                key = (steps, -pos)
-                if best is None or key < best[0]:
-                    best = (key, cid)
-            if best is not None and best[0][0] < math.inf:
+            near: dict[int, float] = {}
+            for c in self.open:
+                if c not in self.deferred:
+                    lab = self.label.get(c)
+                    near[lab] = min(near.get(lab, math.inf), self._steps_to(c, dist))
+            best = min(((near.get(cid, math.inf), -pos), cid) for pos, cid in enumerate(self.stack))
+            if best[0][0] < math.inf and best[1] != self.stack[-1]:
                 self.stack.remove(best[1])
                 self.stack.append(best[1])
         top = self.stack[-1]
@@ -638,13 +635,30 @@ class TCPlanner:
     def _plan_to(self, fixed: Cell | None, cands: list[Cell]) -> Action | None:
         """An action towards the first candidate with a good direct path, else the best candidate
         by any route (retreating along the cable first if needed); defers candidates with none."""
-        for c in cands[:DIRECT_TRIES]:
-            path = self._direct_path(c)
-            if path is None:
-                continue
-            chk = check_path(self.cable, self.cell, path, self._center, self.limit, self.clearance)
-            if chk.ok and self._good_class(c, chk.final_length):
-                return self._travel(c, path, chk)
+        act = self._direct_travel(cands)
+        if act is None and fixed is None and not self._saddle_pending and len(self.stack) > 1:
+            # Every near cell of this sub-list wants a retreat first (the cable went round an
+            # obstacle the other way: it would arrive too long). A stacked sub-list's cell that is
+            # reached directly costs only its travel, where the retreat and the way back cost
+            # both (often to S and out again, 40 steps for a cell next door); the sub-list waits
+            # on the stack and is retreated to later, maybe from nearer. Not while a new saddle
+            # line waits for its retreat: that one is the paper's (step 3.4).
+            # (160 random worlds: l/nD 1.522 -> 1.512; steps retreating for the cable 1310 -> 678.)
+            top = self.stack[-1]
+            dist = bfs(self.cell, self._covered, self._edge_ok)
+            others = sorted(
+                (self._steps_to(c, dist), round(self.grid.vbar(c), 9), c)
+                for c in self.open
+                if c not in self.deferred and self.label.get(c) != top and self.label.get(c) in self.stack
+            )
+            act = self._direct_travel([c for s, _, c in others if s < math.inf])
+            if act is not None:
+                cid = self.label[act.target]
+                self.stack.remove(cid)
+                self.stack.append(cid)
+                self._ncomp[cid] = len(self._components(cid))
+        if act is not None:
+            return act
         for c in cands:
             opt = self._best_route(c)
             if opt is None and self._saddle_edges:
@@ -661,6 +675,18 @@ class TCPlanner:
                 self.commit = c
                 return self._retreat(retreat, "saddle_line" if self._saddle_pending else "cable")
             return self._travel(c, travel, chk)
+        return None
+
+    def _direct_travel(self, cands: list[Cell]) -> Action | None:
+        """Travel to the first of the first few candidates whose fewest-steps path passes the
+        cable check and arrives in the good class (no retreat needed), else None."""
+        for c in cands[:DIRECT_TRIES]:
+            path = self._direct_path(c)
+            if path is None:
+                continue
+            chk = check_path(self.cable, self.cell, path, self._center, self.limit, self.clearance)
+            if chk.ok and self._good_class(c, chk.final_length):
+                return self._travel(c, path, chk)
         return None
 
     def _direct_path(self, c: Cell, start: Cell | None = None) -> tuple[Cell, ...] | None:
