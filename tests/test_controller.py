@@ -213,6 +213,36 @@ def test_a_stall_is_put_on_the_one_known_wall_the_body_can_be_touching():
     assert ctl._touching_wall((1, 0)) is None
 
 
+def test_a_back_off_pinned_against_a_wall_turns_away_from_it_instead_of_reversing_into_it():
+    # Facing south 2° towards the west wall the body touches: straight back goes 2° into the
+    # wall and the body cannot move. Once that has timed out, the back-off makes for the cell's
+    # centre line, far enough that the executor turns on the spot first.
+    ctl = make_controller()
+    ctl.cell = (0, 0)
+    ctl.planner.grid.set_state((-1, 0), OBSTACLE)
+    x0, y0 = ctl.base
+    r = ctl._body_radius
+    th = math.radians(-88.0)
+    pinned = (x0 - (ctl.D / 2 - r), y0, th)
+    ctl.localizer.reset(pinned, np.diag([1e-6, 1e-6, 1e-6]))
+    ctl._reverse("next")  # the first time straight back, as anywhere
+    ((bx, _),) = ctl.motion.remaining
+    assert bx < pinned[0]
+    ctl._pinned_in = ctl.cell  # ... which timed out
+    ctl._reverse("next")
+    ((bx, by),) = ctl.motion.remaining
+    assert bx == pytest.approx(x0)  # not further into the wall
+    assert by > y0 + 0.05  # backed out along it
+    wheels, _ = ctl.motion.step(*pinned)
+    assert wheels[0] == -wheels[1] != 0  # a turn on the spot first
+    # Clear of the wall, a back-off is straight back.
+    ctl.localizer.reset((x0, y0, th), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl._reverse("next")
+    ((bx, by),) = ctl.motion.remaining
+    assert bx == pytest.approx(x0 - 0.04 * math.cos(th))
+    assert by == pytest.approx(y0 - 0.04 * math.sin(th))
+
+
 def _wall_ctl(pose_dy: float) -> Controller:
     ctl = make_controller()
     ctl.cell = (0, 0)

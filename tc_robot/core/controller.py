@@ -45,6 +45,7 @@ _KEYS = {i: str(i) for i in range(256)}  # packet id -> JSON key, built once (ev
 SETTLE_FRAMES = 3  # frames to wait after stopping before reading the light bumper
 READ_FRAMES = 3  # frames averaged per look
 BACKOFF_M = 0.04
+PINNED_BACKOFF_M = 0.06  # ... when the body touches a wall (see _reverse)
 ARRIVAL_BUMP_M = 0.05  # a bump this close to the next cell's centre means we are in that cell
 UNCERTAIN_WAIT_S = 3.0  # standing still this long for the estimate to place the robot in a cell
 LIGHT_FIX_SIGMA_M = 0.015  # a wall's place from a light-bumper reading (signal model, floor)
@@ -172,6 +173,7 @@ class Controller:
         # Where each wall face met so far lies along its normal, with its variance (0: on its edge).
         self._walls: dict[tuple[Cell, int], tuple[float, float]] = {}
         self._wall_gated: dict[tuple[Cell, int], float] = {}  # the last gated fix's innovation
+        self._pinned_in: Cell | None = None  # the cell where a back-off last timed out
         # Where bumps into a cell met its obstacle, the same way (for wrap-corner priors only).
         self._contacts: dict[tuple[Cell, int], tuple[float, float]] = {}
 
@@ -631,6 +633,7 @@ class Controller:
                 )
                 self.motion.cancel()
                 self._backoff_since, self._backoff_legs = None, 1
+                self._pinned_in = self.cell
                 after, self._after_backoff = self._after_backoff, "next"
                 if after == "sense":
                     self._begin_sensing(t)
@@ -857,7 +860,22 @@ class Controller:
         x, y, th = self.localizer.pose
         self.state.phase = "backoff"
         self._after_backoff = after
-        self.motion.follow([(x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th))])
+        bx, by = x - BACKOFF_M * math.cos(th), y - BACKOFF_M * math.sin(th)
+        k = self._touching_wall(None) if self._pinned_in == self.cell else None
+        if k is not None:
+            # Backing out at a slant into a wall the body touches goes nowhere: pinned, it stalls
+            # until the back-off times out, again and again. Once a back-off here has timed out,
+            # back out towards the cell's centre line instead, away from the wall, far enough
+            # (past the motion's 5 cm creep zone) that the executor turns on the spot first: a
+            # turn is free of the wall.
+            cx, cy = self._centre(self.cell)
+            dx, dy = NEIGHBOURS[k]
+            bx, by = x - PINNED_BACKOFF_M * math.cos(th), y - PINNED_BACKOFF_M * math.sin(th)
+            if dx and (cx - x) * dx < 0:
+                bx = cx
+            if dy and (cy - y) * dy < 0:
+                by = cy
+        self.motion.follow([(bx, by)])
 
     def _contact_neighbour(self, a: float, nxt: Cell | None) -> Cell | None:
         """The neighbour of our cell that a contact at world angle `a` touched, if one can tell.
