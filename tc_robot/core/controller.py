@@ -968,8 +968,8 @@ class Controller:
         x, y, _ = self.localizer.pose
         self.cable.move_to((x, y))
         # The wrap corners are corners of obstacle CELLS; a real obstacle that does not fill its
-        # cells holds the cable up to a cell away from there: the localizer estimates the last
-        # corner with the pose and charges the earlier ones' uncertainty to the payout.
+        # cells holds the cable up to a cell away from there: the localizer estimates every
+        # corner the cable holds together with the pose.
         loc = self.localizer
         pts, var_p = loc.track_corners(self.cable.corners(), self._corner_prior)
         from_s = len(pts) == 1  # the model's cable runs straight from S
@@ -986,8 +986,7 @@ class Controller:
             if straight < wrapped:  # the real cable has not reached (or has left) this corner
                 via = False
                 pts = pts[:-1]
-                dz, db = self._measurement_lead(t, pts[-1])
-                zb = None if bearing is None else wrap_angle(bearing - db)
+                dz, _ = self._measurement_lead(t, pts[-1])  # (no bearing through a corner: below)
         res = loc.on_payout(payout - dz, pts, t, extra_var=var_p, via_corner=via)
         # The bearing only while the cable runs straight from S, the one point known exactly.
         # Through a wrap corner the reference direction is the corner's estimate (off the grid up
@@ -996,7 +995,7 @@ class Controller:
         # estimate stays self-consistent (measured: 10° in 12 s in lab-map, where the odometry
         # alone holds it to a fraction of a degree). The payout only constrains the range.
         if zb is not None and from_s:
-            loc.on_bearing(zb, pts[-1], t, via_corner=via)
+            loc.on_bearing(zb, pts[-1], t)
         if not res.accepted and res.reason == "gated":
             h = self.localizer.health
             if h.consecutive_rejected_payout in (10, 100, 1000):
