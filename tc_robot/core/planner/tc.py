@@ -202,7 +202,9 @@ class TCPlanner:
                 if act is not None:
                     return act
             self.commit = None
-            cid = self._current_corridor()
+            # Travel steps from here through covered cells: what every choice below ranks by.
+            dist = bfs(self.cell, self._covered, self._edge_ok)
+            cid = self._current_corridor(dist)
             if cid is None and self._stale:
                 self._recompute_vbar()  # never conclude from a provisional V̄
                 self._refresh_open()
@@ -212,8 +214,8 @@ class TCPlanner:
                 if act is not None or self._done:
                     return act
                 continue
-            cands = self._candidates(cid)
-            act = self._plan_to(None, cands)
+            cands = self._candidates(cid, dist)
+            act = self._plan_to(None, cands, dist)
             if act is not None:
                 return act
         raise RuntimeError("planner made no progress")  # pragma: no cover - a bug guard
@@ -462,8 +464,9 @@ class TCPlanner:
                 best = min(best, dist[n] + 1)
         return best
 
-    def _current_corridor(self) -> int | None:
-        """Top of the stack after popping finished corridors; strays join the top."""
+    def _current_corridor(self, dist: dict[Cell, int]) -> int | None:
+        """Top of the stack after popping finished corridors; strays join the top (dist: steps
+        from the robot through covered cells)."""
         stack_set = set(self.stack)
         for c in self.open:
             if self.label.get(c) not in stack_set:
@@ -486,7 +489,6 @@ class TCPlanner:
             # stack wins ties, then recency), and otherwise does not walk past a stacked
             # corridor's cell to reach a farther one of its own, to walk back for it later.
             # (Switching only when a corridor was done: 160 random worlds l/nD 1.526 -> 1.522.)
-            dist = bfs(self.cell, self._covered, self._edge_ok)
             near: dict[int, float] = {}
             for c in self.open:
                 if c not in self.deferred:
@@ -499,16 +501,15 @@ class TCPlanner:
         top = self.stack[-1]
         self._ncomp[top] = len(self._components(top))
         if not any(self.label.get(c) == top and c not in self.deferred for c in self.open):
-            return self._current_corridor()
+            return self._current_corridor(dist)
         return top
 
-    def _candidates(self, cid: int) -> list[Cell]:
+    def _candidates(self, cid: int, dist: dict[Cell, int]) -> list[Cell]:
         """The current sub-list's cells (within the contour band, if one is set), best first."""
         cells = [c for c in self.open if self.label.get(c) == cid and c not in self.deferred]
         vmin = min(self.grid.vbar(c) for c in cells)
         band = vmin + self.window_cells * self.D - 1e-9
         window = {c: None for c in cells if self.grid.vbar(c) < band or self.window_cells == math.inf}
-        dist = bfs(self.cell, self._covered, self._edge_ok)
 
         def key(c: Cell) -> tuple:
             # Nearest first (travel is the cost); then lower V̄, so the covered region keeps
@@ -632,9 +633,12 @@ class TCPlanner:
         return bool(np.any(np.abs(tp[ok] - tq[ok]) > math.pi))
 
     # ------------------------------------------------------------------ planning
-    def _plan_to(self, fixed: Cell | None, cands: list[Cell]) -> Action | None:
+    def _plan_to(
+        self, fixed: Cell | None, cands: list[Cell], dist: dict[Cell, int] | None = None
+    ) -> Action | None:
         """An action towards the first candidate with a good direct path, else the best candidate
-        by any route (retreating along the cable first if needed); defers candidates with none."""
+        by any route (retreating along the cable first if needed); defers candidates with none.
+        dist: steps from the robot through covered cells, if the caller has them."""
         act = self._direct_travel(cands)
         if act is None and fixed is None and not self._saddle_pending and len(self.stack) > 1:
             # Every near cell of this sub-list wants a retreat first (the cable went round an
@@ -645,7 +649,8 @@ class TCPlanner:
             # line waits for its retreat: that one is the paper's (step 3.4).
             # (160 random worlds: l/nD 1.522 -> 1.512; steps retreating for the cable 1310 -> 678.)
             top = self.stack[-1]
-            dist = bfs(self.cell, self._covered, self._edge_ok)
+            if dist is None:
+                dist = bfs(self.cell, self._covered, self._edge_ok)
             others = sorted(
                 (self._steps_to(c, dist), round(self.grid.vbar(c), 9), c)
                 for c in self.open
