@@ -174,6 +174,7 @@ class Controller:
         self._walls: dict[tuple[Cell, int], tuple[float, float]] = {}
         self._wall_gated: dict[tuple[Cell, int], float] = {}  # the last gated fix's innovation
         self._pinned_in: Cell | None = None  # the cell where a back-off last timed out
+        self._stops: dict[Cell, Point] = {}  # reach-in cells: where the robot stands in them
         # Where bumps into a cell met its obstacle, the same way (for wrap-corner priors only).
         self._contacts: dict[tuple[Cell, int], tuple[float, float]] = {}
 
@@ -429,7 +430,7 @@ class Controller:
         self.action = None
         self._path_cells = []
         s.phase = "backoff"
-        self.motion.follow([self._centre(self.cell)])
+        self.motion.follow([self._home(self.cell)])
         self._way_back_pending = True
 
     def _way_back(self) -> None:
@@ -447,7 +448,7 @@ class Controller:
         g = self.planner.grid
         path = shortest_path(here, self.cell, lambda c: g.state(c) in (COVERED, FREE))
         if path:
-            self.motion.follow([self._centre(here), *(self._centre(c) for c in path)])
+            self.motion.follow([self._centre(here), *(self._home(c) for c in path)])
             self._backoff_legs = 1 + len(path)  # time for each cell on the way
 
     def _check_battery(self, f: SensorFrame, t: float) -> list[bytes]:
@@ -469,7 +470,7 @@ class Controller:
             self._looking = None
             s.phase = "backoff"
             self.action = None
-            self.motion.follow([self._centre(self.cell)])
+            self.motion.follow([self._home(self.cell)])
 
     # ------------------------------------------------------------------ sensing
     def _begin_sensing(self, t: float) -> None:
@@ -603,7 +604,9 @@ class Controller:
         self._path_cells = list(act.path)
         self._emit(t, "/planner/event", {"kind": "action", **act.to_dict()})
         s.phase = "moving"
-        self.motion.follow([self._centre(c) for c in act.path], start=self._centre(self.cell))
+        if act.stop_at is not None:
+            self._stops[act.target] = (float(act.stop_at[0]), float(act.stop_at[1]))
+        self.motion.follow([self._home(c) for c in act.path], start=self._home(self.cell))
         return self._move_step(t)
 
     def _retreat_action(self) -> Action | None:
@@ -679,7 +682,7 @@ class Controller:
                 self._backoff_legs = 1
                 after, self._after_backoff = self._after_backoff, "next"
                 if after == "return":
-                    self.motion.follow([self._centre(self.cell)])
+                    self.motion.follow([self._home(self.cell)])
                     return out
                 if after == "sense":
                     self._begin_sensing(t)
@@ -798,7 +801,7 @@ class Controller:
         if self._bumps_here >= STUCK_BUMPS and not s.aborting:
             # Pinned: the estimate and the world disagree here and retrying will not fix it.
             self._abort(t, f"{self._bumps_here} bumps without leaving cell {self.cell}")
-        if nxt is not None and math.dist((x, y), self._centre(nxt)) < ARRIVAL_BUMP_M:
+        if nxt is not None and math.dist((x, y), self._home(nxt)) < ARRIVAL_BUMP_M:
             # Touched the wall beyond the target (the estimate is a centimetre off): the robot is
             # in the cell; back off a little and carry on as if it had stopped on the centre.
             self._log(t, 2, f"bump on arrival in {nxt}: treated as arrived")
@@ -844,7 +847,7 @@ class Controller:
         self.action = None
         self._path_cells = []
         s.phase = "backoff"
-        centre = self._centre(self.cell)
+        centre = self._home(self.cell)
         if math.dist((x, y), centre) < BACKOFF_M and front:
             # Bumped at the centre (the obstacle reaches into our cell's edge): still back away a
             # little so the bumper releases, then return.
@@ -1191,6 +1194,11 @@ class Controller:
 
     def _centre(self, c: Cell) -> Point:
         return (self.base[0] + c[0] * self.D, self.base[1] + c[1] * self.D)
+
+    def _home(self, c: Cell) -> Point:
+        """Where the robot stands in cell c: its centre, or for a reach-in cell (the planner's
+        stop short of a centre out of reach under the margin) that stop."""
+        return self._stops.get(c) or self._centre(c)
 
     def _cell_lo(self, c: Cell) -> Point:
         cx, cy = self._centre(c)

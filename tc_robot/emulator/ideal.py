@@ -62,6 +62,7 @@ def run_ideal(world, planner: str = "tc", *, margin: float = 0.0, max_steps: int
     plan.on_arrival((0, 0), sense((0, 0)))
     run.decision_s.append(time.perf_counter() - t0)
     here = (0, 0)
+    at = world.base  # where the robot stands: a cell centre, or a reach-in stop
     while run.steps < limit:
         t0 = time.perf_counter()
         act = plan.next_action()
@@ -77,19 +78,21 @@ def run_ideal(world, planner: str = "tc", *, margin: float = 0.0, max_steps: int
                 plan.on_blocked(here, c)
                 dt += time.perf_counter() - t0
                 break
-            p_from, p_to = world.cell_center(wcell(here)), world.cell_center(wcell(c))
+            p_from, p_to = at, world.cell_center(wcell(c))
+            if c == act.target and act.stop_at is not None:
+                p_to = act.stop_at
             t += math.dist(p_from, p_to) / SPEED_M_S
             ref.on_motion(t, p_from, p_to, cable)
             cable.move_to(p_to)
             length = cable.length()
             ref.on_tether(t, length, length > world.cable_length + 1e-9)
-            here = c
+            here, at = c, p_to
             run.steps += 1
             t0 = time.perf_counter()
             plan.on_arrival(c, sense(c))
             dt += time.perf_counter() - t0
             run.model_shorter_m = max(run.model_shorter_m, length - plan.cable_length())
         run.decision_s.append(dt)
-    pose = world.cell_center(wcell(here))
+    pose = at
     run.report = ref.report(t, pose, cable.length())
     return run

@@ -11,6 +11,8 @@ Driving protocol (all planners):
      (bump) is reported with `on_blocked(current_cell, blocked_cell)`; the rest of the action is
      then void and `next_action()` replans.
 Retreat actions look like travel actions (kind "retreat"): a path back along the cable.
+A travel action may carry `stop_at`: the target cell's centre is out of the cable's reach under the
+margin, so the last step ends at that point inside the cell (a "reach-in") instead of its centre.
 """
 
 from __future__ import annotations
@@ -29,9 +31,13 @@ class Action:
     kind: str  # "travel" | "retreat"
     path: tuple[Cell, ...]  # cells in order, current cell excluded, ending at target
     target: Cell
+    stop_at: Point | None = None  # metres: where the last step stops short of the centre
 
     def to_dict(self) -> dict:
-        return {"kind": self.kind, "path": [list(c) for c in self.path], "target": list(self.target)}
+        out = {"kind": self.kind, "path": [list(c) for c in self.path], "target": list(self.target)}
+        if self.stop_at is not None:
+            out["stop_at"] = [round(self.stop_at[0], 6), round(self.stop_at[1], 6)]
+        return out
 
 
 class Planner(Protocol):

@@ -106,6 +106,17 @@ class Retreat(_EventBase):
 
 
 @dataclass(frozen=True, slots=True)
+class ReachIn(_EventBase):
+    """The travel just issued ends short of its target's centre (V̄ over the limit, within L):
+    at `stop` (metres), where the cable model reaches the limit."""
+
+    cell: Cell
+    stop: tuple[float, float]
+    vbar: float
+    kind: str = field(default="reach_in", init=False)
+
+
+@dataclass(frozen=True, slots=True)
 class Unreachable(_EventBase):
     cell: Cell
     vbar: float

@@ -112,15 +112,20 @@ def check_path(
     center: Callable[[Cell], Point],
     limit: float,
     clearance: float = 0.0,
+    final_limit: float | None = None,
 ) -> Check:
+    """Walk a copy of `cable` along `path` from `start`; every step must not cross the cable and
+    must leave it at most `limit` long (the last step at most `final_limit`, if given: a reach-in
+    target, whose centre the robot stops short of)."""
     # `start` is where the cable copy's robot already is; kept for callers' clarity.
     del start
-    """Walk a copy of `cable` along `path` from `start`; every step must not cross the cable and
-    must leave it at most `limit` long."""
     cab = cable.copy()
     longest = cab.length()
+    path = tuple(path)
     i = -1
     for i, cell in enumerate(path):
+        if final_limit is not None and i == len(path) - 1:
+            limit = final_limit
         p = center(cell)
         if cab.move_to(p).crossed:
             return Check(False, "crossing", cab, longest, cab.length(), i)

@@ -5,7 +5,9 @@ Data structures (paper's names):
   O  open cells: known free, not covered, V̄ <= L - margin (`self.open`), each labelled with the
      corridor (sub-list) it belongs to; the corridor stack `self.stack` plays the role of the split
      cells stacked into O: its top is the sub-list being covered;
-  U  unreachable cells: known free, not covered, V̄ > L - margin (`self.unreach`).
+  U  unreachable cells: known free, not covered, V̄ > L - margin (`self.unreach`); but a cell
+     whose centre is within L, that only the margin keeps the robot off, stays in O as a reach-in
+     cell: the robot stops inside it where the cable model reaches the limit (`self.reach`).
 V̄ is the exact Euclidean geodesic from S through known free cells (core.potential), recomputed after
 every arrival that reveals cells (on large maps: a grid-step bound in between, exact every few
 arrivals, on loop closure and before O is declared empty). A new hole in the known free space is the
@@ -30,6 +32,7 @@ deferred and retried from S before the robot gives up on them (an "unreachable" 
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections import deque
 
@@ -38,7 +41,7 @@ import numpy as np
 from tc_robot.core.grid import COVERED, FREE, NEIGHBOURS, OBSTACLE, UNKNOWN, KnownGrid
 from tc_robot.core.planner import events as ev
 from tc_robot.core.planner.base import Action
-from tc_robot.core.planner.paths import bfs, check_path, seg_dist, shortest_path
+from tc_robot.core.planner.paths import Check, bfs, check_path, seg_dist, shortest_path
 
 Cell = tuple[int, int]
 Point = tuple[float, float]
@@ -46,6 +49,9 @@ Point = tuple[float, float]
 EIGHT = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
 # Candidates whose direct path is tried before falling back to retreats (keeps decisions cheap).
 DIRECT_TRIES = 8
+# A reach-in stop must lie at least this share of D inside the cell (from each of its edges), so
+# that the robot is in the cell for the tracker and the referee, not on its edge.
+REACH_IN_DEPTH = 0.25
 
 
 def _add(c: Cell, d: Cell) -> Cell:
@@ -89,6 +95,14 @@ class TCPlanner:
         self.D = float(cell_size)
         self.L = float(cable_length)
         self.limit = self.L - float(margin)
+        # Cells with limit < V̄ <= reach are reach-in cells. Their centres are within L, so they
+        # are part of the floor to cover; the margin is there for the reel and the estimate, and
+        # keeps only the far part of them out of reach. An axis step in with the cable at V̄ gets
+        # D/2 - (V̄ - limit) inside: at least REACH_IN_DEPTH D up to this V̄. (Ideal mode has no
+        # margin, hence none; with the default 2 cm margin, every cell the referee counts.)
+        self.reach = min(self.L, self.limit + (0.5 - REACH_IN_DEPTH) * self.D)
+        self.pos: Point = (float(base[0]), float(base[1]))  # the robot in the cable model
+        self._stop: tuple[Cell, Point] | None = None  # the reach-in stop of the action under way
         # A path whose cable on arrival exceeds V̄(target) by more than this goes round an obstacle
         # the long way (across a saddle line); a retreat along the cable is preferred then.
         self.class_tol = self.class_tol_cells * self.D
@@ -255,14 +269,15 @@ class TCPlanner:
             steps, self.plan = self.plan[: i + 1], self.plan[i + 1 :]
         else:
             steps, self.plan = ([cell] if cell != self.cell else []), []
-        prev = self._center(self.cell)
+        prev = self.pos
         for c in steps:
-            p = self._center(c)
+            p = self._stop[1] if self._stop is not None and c == self._stop[0] else self._center(c)
             self.path_m += math.dist(prev, p)
             if self.cable is not None:
                 self.cable.move_to(p)
             prev = p
         self.cell = cell
+        self.pos = prev
 
     def _sense(self, cell: Cell, neighbours: dict[Cell, int]) -> list[Cell]:
         new_free: list[Cell] = []
@@ -329,7 +344,7 @@ class TCPlanner:
             cid = self.stack[-1] if self.stack else self._push_bottom()
         self.label[q] = cid
         v = self.grid.vbar(q)
-        if v <= self.limit + 1e-9:
+        if v <= self.reach + 1e-9:
             self.open[q] = None
         else:
             self.unreach[q] = None
@@ -344,13 +359,13 @@ class TCPlanner:
         """Move cells between O and U after V̄ changed."""
         for q in list(self.open):
             v = self.grid.vbar(q)
-            if v > self.limit + 1e-9:
+            if v > self.reach + 1e-9:
                 del self.open[q]
                 self.unreach[q] = None
                 self._emit(ev.Unreachable(q, v, "cable_length"))
         for q in list(self.unreach):
             v = self.grid.vbar(q)
-            if v <= self.limit + 1e-9:
+            if v <= self.reach + 1e-9:
                 del self.unreach[q]
                 self.open[q] = None
                 self._emit(ev.ReachableAgain(q, v))
@@ -689,7 +704,7 @@ class TCPlanner:
             path = self._direct_path(c)
             if path is None:
                 continue
-            chk = check_path(self.cable, self.cell, path, self._center, self.limit, self.clearance)
+            chk = self._check(path)
             if chk.ok and self._good_class(c, chk.final_length):
                 return self._travel(c, path, chk)
         return None
@@ -727,9 +742,7 @@ class TCPlanner:
         options.sort(key=lambda o: (o[0], o[1]))
         best_valid = None
         for _, _, retreat, travel in options:
-            chk = check_path(
-                self.cable, self.cell, retreat + travel, self._center, self.limit, self.clearance
-            )
+            chk = self._check(retreat + travel)
             if not chk.ok:
                 continue
             if self._good_class(c, chk.final_length):
@@ -885,14 +898,69 @@ class TCPlanner:
                     best = key
         return None if best is None else best[1]
 
+    def _check(self, path: tuple[Cell, ...]) -> Check:
+        """The cable check of a route; to a reach-in cell the last step may take the cable up to
+        `reach`, if the stop short of the centre (`_stop_point`) is deep enough inside."""
+        c = path[-1]
+        if self.grid.vbar(c) <= self.limit + 1e-9:
+            return check_path(self.cable, self.cell, path, self._center, self.limit, self.clearance)
+        chk = check_path(
+            self.cable, self.cell, path, self._center, self.limit, self.clearance, final_limit=self.reach
+        )
+        if chk.ok and chk.final_length > self.limit + 1e-9 and self._stop_point(path) is None:
+            return dataclasses.replace(chk, ok=False, reason="reach")
+        return chk
+
+    def _stop_point(self, path: tuple[Cell, ...]) -> Point | None:
+        """Where the last step of `path` stops with the cable model at the limit, if that is at
+        least REACH_IN_DEPTH D inside the target cell (else None).
+
+        The cable's length along a straight step is convex (the distance to its last anchor) and
+        under the limit where the step starts, so the stop is found by bisection on the step, each
+        point measured on a copy of the model (it may wrap or unwrap on the way)."""
+        cab = self.cable.copy()
+        start = self.pos
+        for cell in path[:-1]:
+            start = self._center(cell)
+            cab.move_to(start)
+        end = self._center(path[-1])
+
+        def at(t: float) -> Point:
+            return (start[0] + t * (end[0] - start[0]), start[1] + t * (end[1] - start[1]))
+
+        def length(t: float) -> float:
+            c2 = cab.copy()
+            c2.move_to(at(t))
+            return c2.length()
+
+        lo, hi = 0.0, 1.0
+        if length(lo) > self.limit + 1e-9:
+            return None
+        for _ in range(30):
+            mid = 0.5 * (lo + hi)
+            if length(mid) <= self.limit:
+                lo = mid
+            else:
+                hi = mid
+        q = at(lo)
+        inner = (0.5 - REACH_IN_DEPTH) * self.D + 1e-9
+        if max(abs(q[0] - end[0]), abs(q[1] - end[1])) > inner:
+            return None
+        return q
+
     def _travel(self, c: Cell, path: tuple[Cell, ...], chk) -> Action:
         self._emit(ev.Extract(c, self.grid.vbar(c), self.label.get(c, -1)))
         self._emit(ev.Travel(c, path, len(path) * self.D, chk.final_length))
         self.plan = list(path)
         self.commit = None
-        return Action("travel", path, c)
+        stop = self._stop_point(path) if chk.final_length > self.limit + 1e-9 else None
+        self._stop = None if stop is None else (c, stop)
+        if stop is not None:
+            self._emit(ev.ReachIn(c, stop, self.grid.vbar(c)))
+        return Action("travel", path, c, stop_at=stop)
 
     def _retreat(self, path: tuple[Cell, ...], reason: str) -> Action:
+        self._stop = None
         chk = check_path(self.cable, self.cell, path, self._center, math.inf)
         self._emit(ev.Retreat(path[-1], reason, path, chk.final_length))
         if reason == "saddle_line":
