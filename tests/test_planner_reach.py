@@ -28,7 +28,9 @@ def test_cells_only_the_margin_keeps_out_are_entered_and_the_cable_stays_under_i
     rep = run.report
     # Every accessible cell is entered, the margin cells included ...
     assert rep["coverage"] == 1.0
-    assert all(run.planner.grid.state((int(c) - w.base_cell[0], int(r) - w.base_cell[1])) == COVERED for c, r in acc)
+    assert all(
+        run.planner.grid.state((int(c) - w.base_cell[0], int(r) - w.base_cell[1])) == COVERED for c, r in acc
+    )
     # ... while the true cable never goes past L minus the margin, and the run ends at home.
     assert rep["max_payout_m"] <= w.cable_length - margin + 1e-6
     assert rep["cable_crossings"] == 0 and rep["returned_to_base"]
