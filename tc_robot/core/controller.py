@@ -56,6 +56,9 @@ WALL_AGREE_M = 0.02  # two gated fixes on one wall this close together: the esti
 STALL_S = 1.5  # wheels driven this long without odometry motion: blocked
 STUCK_BUMPS = 8  # bumps without reaching another cell: abandon coverage, go home
 GRAZES_PER_MOVE = 3  # the same move grazing a known wall this often: that way is blocked
+SIDE_BUMPS_PER_MOVE = 3  # ... bumping on one side into a cell the light bumper saw clear
+NUDGE_M = 0.025  # each such bump moves that move's line this far away from the bumped side ...
+NUDGE_MAX_M = 0.05  # ... up to this far
 HOME_PAYOUT_M = 0.1  # payout under this at the S cell: home with the cable retracted
 LOST_S = 5.0  # the payout off the estimate by a cell's width this long: lost, stop
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
@@ -175,6 +178,8 @@ class Controller:
         self._wall_gated: dict[tuple[Cell, int], float] = {}  # the last gated fix's innovation
         self._pinned_in: Cell | None = None  # the cell where a back-off last timed out
         self._stops: dict[Cell, Point] = {}  # reach-in cells: where the robot stands in them
+        self._seen_clear: set[Cell] = set()  # cells the light bumper saw nothing near the edge of
+        self._nudges: dict[tuple[Cell, Cell], Point] = {}  # moves whose line is shifted sideways
         # Where bumps into a cell met its obstacle, the same way (for wrap-corner priors only).
         self._contacts: dict[tuple[Cell, int], tuple[float, float]] = {}
 
@@ -545,6 +550,8 @@ class Controller:
                 return out
             verdict = "free"  # squarely faced, nothing within range
         self._sensed[lk.cell] = OBSTACLE if verdict == "obstacle" else FREE
+        if verdict == "free" and all(geom.gap(sig) >= self.D / 4 for _, sig in readings):
+            self._seen_clear.add(lk.cell)
         if verdict == "obstacle":
             k = NEIGHBOURS.index((lk.cell[0] - self.cell[0], lk.cell[1] - self.cell[1]))
             oblique = math.inf
@@ -606,7 +613,13 @@ class Controller:
         s.phase = "moving"
         if act.stop_at is not None:
             self._stops[act.target] = (float(act.stop_at[0]), float(act.stop_at[1]))
-        self.motion.follow([self._home(c) for c in act.path], start=self._home(self.cell))
+        points = [self._home(c) for c in act.path]
+        start = self._home(self.cell)
+        shift = self._nudges.get((self.cell, act.path[0])) if act.path else None
+        if shift is not None:
+            start = (start[0] + shift[0], start[1] + shift[1])
+            points[0] = (points[0][0] + shift[0], points[0][1] + shift[1])
+        self.motion.follow(points, start=start)
         return self._move_step(t)
 
     def _retreat_action(self) -> Action | None:
@@ -824,12 +837,21 @@ class Controller:
             self._move_bumps = self._move_bumps + 1 if move == self._bump_move else 1
             self._bump_move = move
         # The same move bumped twice: whatever the bumper's side, the body does not fit into that
-        # cell (an obstacle reaching into its far part, beyond the light bumper's range).
+        # cell (an obstacle reaching into its far part, beyond the light bumper's range). But a
+        # bump on one side, off the way ahead, into a cell the light bumper saw clear is more
+        # likely the corner of a door frame the robot passes a few centimetres off its line (the
+        # estimate is off across it): that move is retried on a line shifted away from the
+        # bumped side, and only a third such bump blocks the cell.
+        side_only = side in ("front_left", "front_right") and not grazed and hit != nxt
+        per_move = 2
+        if side_only and nxt is not None and nxt in self._seen_clear:
+            per_move = SIDE_BUMPS_PER_MOVE
+            self._nudge(move, 1.0 if side == "front_right" else -1.0)
         if (
             nxt is not None
             and nxt != self.cell
             and (
-                (not grazed and ((hit is not None and hit == nxt) or self._move_bumps >= 2))
+                (not grazed and ((hit is not None and hit == nxt) or self._move_bumps >= per_move))
                 or (grazed and self._move_grazes >= GRAZES_PER_MOVE)
             )
         ):
@@ -879,6 +901,16 @@ class Controller:
             if dy and (cy - y) * dy < 0:
                 by = cy
         self.motion.follow([(bx, by)])
+
+    def _nudge(self, move: tuple[Cell, Cell | None], sign: float) -> None:
+        """Shift the line of `move` NUDGE_M to its left (sign +1) or right (-1), up to NUDGE_MAX_M."""
+        a, b = move
+        if b is None or b == a:
+            return
+        dx, dy = b[0] - a[0], b[1] - a[1]
+        ox, oy = self._nudges.get((a, b), (0.0, 0.0))
+        off = max(-NUDGE_MAX_M, min(NUDGE_MAX_M, (ox * -dy + oy * dx) + sign * NUDGE_M))
+        self._nudges[(a, b)] = (-dy * off, dx * off)
 
     def _contact_neighbour(self, a: float, nxt: Cell | None) -> Cell | None:
         """The neighbour of our cell that a contact at world angle `a` touched, if one can tell.
