@@ -13,7 +13,7 @@ from tc_robot.core.oi import commands as C
 from tc_robot.core.oi import packets as P
 from tc_robot.core.oi.odometry import encoder_delta
 from tc_robot.core.oi.stream import StreamParser
-from tc_robot.core.profiles import load_profile
+from tc_robot.core.profiles import body_diameter, load_profile
 from tc_robot.emulator import physics as PH
 from tc_robot.emulator.noise import NoiseModel
 from tc_robot.emulator.oi_machine import Mode
@@ -144,6 +144,31 @@ def test_collision_stops_at_contact_with_bumps_and_stasis(profile):
     link.write(C.drive_direct(-100, -100))
     sim.advance(7.0)
     assert read(sim, 7.0, 7) & 3 == 0
+
+
+def test_pressed_against_a_wall_the_body_still_turns_and_the_encoders_count_the_turn(profile):
+    # Touching the east wall, facing 80 degrees, a turn on the spot with a hair of forward motion
+    # (anticlockwise, the right wheel 2 mm/s faster): the wall holds the body but the turn goes on (a disc
+    # turning never comes closer to a wall). Cutting the turn with the translation wedged the
+    # robot for good.
+    world = box_world()
+    r = 0.5 * body_diameter(profile, world.cell_size)
+    x0 = world.boundary[1][0] - r
+    sim = Simulation(world, profile, seed=0, noise="none", start_pose=(x0, 1.19, math.radians(80)))
+    sim.receive_oi(C.start() + C.safe(), 0.0)
+    l0, r0 = encoders(sim, 0.01)
+    sim.receive_oi(C.drive_direct(101, -99), 0.05)
+    sim.advance(2.0)
+    sim.receive_oi(C.drive_direct(0, 0), 2.0)
+    sim.advance(3.0)
+    x, y, th = sim.truth
+    assert world.boundary[1][0] - x >= r - 1e-9  # never into the wall
+    turned = th - math.radians(80)
+    assert turned > 1.0  # about a radian and a half anticlockwise
+    l1, r1 = encoders(sim, 3.01)
+    mpc = profile.metres_per_count
+    odo_turn = (encoder_delta(r1, r0) - encoder_delta(l1, l0)) * mpc / profile.wheel_base_m
+    assert odo_turn == pytest.approx(turned, abs=0.02)  # what the encoders say it turned
 
 
 def test_contact_on_the_left_presses_the_left_bumper(profile):

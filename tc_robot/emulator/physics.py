@@ -329,22 +329,26 @@ class Physics:
 
         if free(nx, ny):
             return Proposal(nx, ny, _wrap(self.theta + dth), rmm, lmm, False)
-        # Bisect for the contact point along the step.
+        # Bisect for the contact point along the step's translation. The turn is kept: the body
+        # is a disc, so turning never brings it closer to a wall, and a robot pressed against one
+        # still pivots on its wheels (its bumper scrapes along). Cutting the turn too wedged the
+        # robot for good beside a single wall whenever the slip noise put a hair of forward
+        # motion into a turn on the spot. The encoders count the turn and the travel made.
+        cm, sm = math.cos(mid), math.sin(mid)
         lo, hi = 0.0, 1.0
         for _ in range(10):
             f = (lo + hi) / 2.0
-            m = self.theta + f * dth / 2.0
-            if free(self.x + f * ds * math.cos(m), self.y + f * ds * math.sin(m)):
+            if free(self.x + f * ds * cm, self.y + f * ds * sm):
                 lo = f
             else:
                 hi = f
-        m = self.theta + lo * dth / 2.0
+        travel, turn = (rmm + lmm) / 2.0, (rmm - lmm) / 2.0
         return Proposal(
-            self.x + lo * ds * math.cos(m),
-            self.y + lo * ds * math.sin(m),
-            _wrap(self.theta + lo * dth),
-            rmm * lo,
-            lmm * lo,
+            self.x + lo * ds * cm,
+            self.y + lo * ds * sm,
+            _wrap(self.theta + dth),
+            lo * travel + turn,
+            lo * travel - turn,
             True,
         )
 
@@ -376,7 +380,9 @@ class Physics:
     def _stall(self, dt: float) -> None:
         self.stalled = True
         self.stall_time += dt
-        self.vr = self.vl = 0.0
+        # The wall stops the travel, not the turn (see propose): the wheels keep their difference.
+        turn = (self.vr - self.vl) / 2.0
+        self.vr, self.vl = turn, -turn
 
     def _clear_beyond(self, d: float) -> bool:
         """True when the lower bound proves no wall within d of the centre (no query needed)."""
