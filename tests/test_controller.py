@@ -10,12 +10,13 @@ import pytest
 
 from tc_robot.config import RunConfig
 from tc_robot.core.calibration import load_calibration
-from tc_robot.core.controller import CORNER_SIGMA_M, PAYOUT_HOLD_S, Controller, stop_commands
+from tc_robot.core.controller import CORNER_SIGMA_M, PAYOUT_HOLD_S, STUCK_STALLS, Controller, stop_commands
 from tc_robot.core.grid import COVERED, OBSTACLE
 from tc_robot.core.oi import commands as cmd
 from tc_robot.core.oi import packets as P
 from tc_robot.core.oi.frames import SensorFrame
 from tc_robot.core.oi.stream import encode_stream_frame
+from tc_robot.core.planner.base import Action
 from tc_robot.core.profiles import load_profile
 from tc_robot.core.tether_proto import TetherReading, encode_tether_line
 
@@ -425,3 +426,84 @@ def test_a_move_held_at_l_for_long_stops_the_robot_instead_of_waiting_forever():
             break
     assert ctl.state.reason == "aborted: held at L" and out == stop_commands()
     assert 0.015 * k > PAYOUT_HOLD_S
+
+
+def _door_ctl() -> Controller:
+    """At (9, 8) heading west for (8, 8), which the light bumper saw clear; nothing else known."""
+    ctl = make_controller()
+    ctl.planner.start()
+    ctl.cell = (9, 8)
+    g = ctl.planner.grid
+    for c in ((9, 8), (9, 7)):
+        g.set_state(c, COVERED)
+    g.set_state((8, 8), 1)
+    ctl._seen_clear.add((8, 8))
+    x0, y0 = ctl.base
+    ctl.localizer.reset((x0 + 9 * ctl.D - 0.08, y0 + 8 * ctl.D, math.pi), np.diag([1e-6, 1e-6, 1e-6]))
+    return ctl
+
+
+def test_a_side_bump_into_a_cell_seen_clear_shifts_the_line_and_blocks_only_the_third_time():
+    # The corner of a door frame beside the way (the estimate a few cm off across it) bumps the
+    # front-left bumper, and again on the retry: the cell ahead was seen clear, so the move is
+    # retried on a line shifted away from the bumped side; the third such bump blocks it.
+    ctl = _door_ctl()
+    left_bump = SensorFrame({7: 0b10})
+    blocked, shifts = [], []
+    for k in range(3):
+        ctl._path_cells = [(8, 8)]
+        ctl._on_bump(float(k), left_bump)
+        blocked.append(sum(e.kind == "blocked" for e in ctl.planner.events))
+        shifts.append(ctl._nudges.get(((9, 8), (8, 8))))
+    assert blocked == [0, 0, 1]
+    # Heading west the left side is south: the line moves north, 2.5 cm a bump, capped at 5 cm.
+    assert shifts[0] == pytest.approx((0.0, 0.025)) and shifts[1] == pytest.approx((0.0, 0.05))
+    assert shifts[2] == pytest.approx((0.0, 0.05))
+    # The next travel that way starts on the shifted line and aims at the shifted centre.
+    ctl2 = _door_ctl()
+    ctl2._nudges[((9, 8), (8, 8))] = (0.0, 0.025)
+    ctl2.state.phase = "sensing"
+    ctl2.planner.next_action = lambda: Action("travel", ((8, 8),), (8, 8))
+    ctl2._next_action(0.0)
+    ((px, py),) = ctl2.motion.remaining
+    cx, cy = ctl2._centre((8, 8))
+    assert (px, py) == pytest.approx((cx, cy + 0.025))
+
+
+@pytest.mark.parametrize("case", ["not seen clear", "no opening beside"])
+def test_a_side_bump_with_no_door_frame_to_explain_it_blocks_the_cell_the_second_time(case):
+    ctl = _door_ctl()
+    if case == "not seen clear":
+        ctl._seen_clear.clear()  # touch sensing only (or the light bumper saw something there)
+    else:
+        ctl.planner.grid.set_state((9, 7), 0)  # unknown: no door beside us on the bumped side
+    left_bump = SensorFrame({7: 0b10})
+    blocked = []
+    for k in range(2):
+        ctl._path_cells = [(8, 8)]
+        ctl._on_bump(float(k), left_bump)
+        blocked.append(sum(e.kind == "blocked" for e in ctl.planner.events))
+    assert blocked == [0, 1]
+    assert not ctl._nudges
+
+
+def test_stalls_outside_a_move_count_towards_the_stuck_abort_and_the_final_stop():
+    # A body wedged so that neither a back-off nor a turn moves it used to retry for ever (a
+    # stall in a back-off was not counted). Now each counts: the abort after STUCK_STALLS, the
+    # stop (wheels off, a reason) after twice that. Bumps keep their own count.
+    ctl = make_controller()
+    ctl.planner.start()
+    ctl.cell = (2, 0)
+    for k in range(STUCK_STALLS - 1):
+        assert ctl._count_contact(float(k), stall=True) is None
+    assert ctl._count_contact(10.0) is None  # a bump: its own count
+    assert not ctl.state.aborting
+    assert ctl._count_contact(11.0, stall=True) is None
+    assert ctl.state.aborting.startswith(f"{STUCK_STALLS} stalls")
+    out = None
+    for k in range(STUCK_STALLS):
+        out = ctl._count_contact(20.0 + k, stall=True)
+        if out is not None:
+            break
+    assert out == stop_commands()
+    assert ctl.state.phase == "done" and ctl.state.reason.startswith("aborted: stuck in cell (2, 0)")

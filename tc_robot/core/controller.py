@@ -55,6 +55,7 @@ WALL_EDGE_TOL_M = 0.01  # a first sighting this close to the cell edge puts the 
 WALL_AGREE_M = 0.02  # two gated fixes on one wall this close together: the estimate is off, not the wall
 STALL_S = 1.5  # wheels driven this long without odometry motion: blocked
 STUCK_BUMPS = 8  # bumps without reaching another cell: abandon coverage, go home
+STUCK_STALLS = 12  # ... stalls in back-offs and turns (wedged: nothing moves the body)
 GRAZES_PER_MOVE = 3  # the same move grazing a known wall this often: that way is blocked
 SIDE_BUMPS_PER_MOVE = 3  # ... bumping on one side into a cell the light bumper saw clear
 NUDGE_M = 0.025  # each such bump moves that move's line this far away from the bumped side ...
@@ -158,6 +159,8 @@ class Controller:
         self._held_phase = "sensing"
         self._bump_cell: Cell | None = None
         self._bumps_here = 0
+        self._stall_cell: Cell | None = None
+        self._stalls_here = 0
         self._bump_move: tuple[Cell, Cell | None] | None = None
         self._move_bumps = 0
         self._graze_move: tuple[Cell, Cell | None] | None = None
@@ -351,6 +354,11 @@ class Controller:
             if s.phase == "moving":
                 return out + self._on_bump(t, f, stall=True)
             self.motion.cancel()
+            # A stall out of a move counts as a contact too: a body wedged so that neither the
+            # back-off nor the turn to look can move would otherwise try for ever.
+            stuck = self._count_contact(t, stall=True)
+            if stuck is not None:
+                return out + stuck
             # Stalled while turning to look: back off, then finish the looking (the planner has
             # not been told of this arrival yet); stalled in a back-off: carry on with the plan.
             self._reverse("sense" if s.phase == "sensing" else "next")
@@ -606,6 +614,8 @@ class Controller:
                 # Do not report success; stop here and say so.
                 self._log(t, 4, f"no way home from {self.cell}: stopping; the robot needs a hand")
                 s.aborting = f"no way home from {self.cell}"
+            elif s.aborting and (self.cell != (0, 0) or s.payout_m > HOME_PAYOUT_M):
+                self._log(t, 4, f"the retreat found no way home from {self.cell}: stopping here")
             return self._finish(t)
         self.action = act
         self._path_cells = list(act.path)
@@ -804,16 +814,9 @@ class Controller:
             # into may be a partial obstacle (or a graze), whose face is not on the cell edge.
             k = NEIGHBOURS.index((hit[0] - self.cell[0], hit[1] - self.cell[1]))
             self._wall_fix(t, k, self._body_radius, BUMP_FIX_SIGMA_M, "bump")
-        self._bumps_here = self._bumps_here + 1 if self._bump_cell == self.cell else 1
-        self._bump_cell = self.cell
-        if self._bumps_here >= 2 * STUCK_BUMPS and s.aborting:
-            # Cannot get out even to go home: stop here (wheels off) and say so.
-            self._log(t, 4, f"stuck in cell {self.cell}: stopping; the robot needs a hand")
-            s.aborting = f"stuck in cell {self.cell}"
-            return out + self._finish(t)
-        if self._bumps_here >= STUCK_BUMPS and not s.aborting:
-            # Pinned: the estimate and the world disagree here and retrying will not fix it.
-            self._abort(t, f"{self._bumps_here} bumps without leaving cell {self.cell}")
+        stuck = self._count_contact(t)
+        if stuck is not None:
+            return out + stuck
         if nxt is not None and math.dist((x, y), self._home(nxt)) < ARRIVAL_BUMP_M:
             # Touched the wall beyond the target (the estimate is a centimetre off): the robot is
             # in the cell; back off a little and carry on as if it had stopped on the centre.
@@ -840,11 +843,18 @@ class Controller:
         # cell (an obstacle reaching into its far part, beyond the light bumper's range). But a
         # bump on one side, off the way ahead, into a cell the light bumper saw clear is more
         # likely the corner of a door frame the robot passes a few centimetres off its line (the
-        # estimate is off across it): that move is retried on a line shifted away from the
-        # bumped side, and only a third such bump blocks the cell.
-        side_only = side in ("front_left", "front_right") and not grazed and hit != nxt
+        # estimate is off across it), if there is an opening beside us on that side: that move
+        # is retried on a line shifted away from the bumped side, and only a third such bump
+        # blocks the cell. (Without the opening test, off-grid rooms, where furniture pokes into
+        # cells everywhere, bumped more and gave up more cells.)
         per_move = 2
-        if side_only and nxt is not None and nxt in self._seen_clear:
+        if (
+            side in ("front_left", "front_right")
+            and not grazed
+            and hit != nxt
+            and nxt in self._seen_clear
+            and self._opening_beside(nxt, side)
+        ):
             per_move = SIDE_BUMPS_PER_MOVE
             self._nudge(move, 1.0 if side == "front_right" else -1.0)
         if (
@@ -880,6 +890,29 @@ class Controller:
             self.motion.follow([centre], reverse_ok=front)
         return out
 
+    def _count_contact(self, t: float, stall: bool = False) -> list[bytes] | None:
+        """One more bump (or stall out of a move) without leaving this cell: abandon coverage
+        after STUCK_BUMPS (STUCK_STALLS), stop for good after twice that (the commands to send
+        then), else None."""
+        s = self.state
+        if stall:
+            self._stalls_here = self._stalls_here + 1 if self._stall_cell == self.cell else 1
+            self._stall_cell = self.cell
+            n, limit, what = self._stalls_here, STUCK_STALLS, "stalls"
+        else:
+            self._bumps_here = self._bumps_here + 1 if self._bump_cell == self.cell else 1
+            self._bump_cell = self.cell
+            n, limit, what = self._bumps_here, STUCK_BUMPS, "bumps"
+        if n >= 2 * limit and s.aborting:
+            # Cannot get out even to go home: stop here (wheels off) and say so.
+            self._log(t, 4, f"stuck in cell {self.cell}: stopping; the robot needs a hand")
+            s.aborting = f"stuck in cell {self.cell}"
+            return self._finish(t)
+        if n >= limit and not s.aborting:
+            # Pinned: the estimate and the world disagree here and retrying will not fix it.
+            self._abort(t, f"{n} {what} without leaving cell {self.cell}")
+        return None
+
     def _reverse(self, after: str) -> None:
         """Back straight out by BACKOFF_M, then `after` ("next", "sense" or "return")."""
         x, y, th = self.localizer.pose
@@ -901,6 +934,13 @@ class Controller:
             if dy and (cy - y) * dy < 0:
                 by = cy
         self.motion.follow([(bx, by)])
+
+    def _opening_beside(self, nxt: Cell, side: str) -> bool:
+        """Whether the cell beside ours on the bumped side, across the move to nxt, is known free:
+        an opening there (a door just come through), whose frame's corner the body can catch."""
+        dx, dy = nxt[0] - self.cell[0], nxt[1] - self.cell[1]
+        sx, sy = (-dy, dx) if side == "front_left" else (dy, -dx)
+        return self.planner.grid.state((self.cell[0] + sx, self.cell[1] + sy)) in (FREE, COVERED)
 
     def _nudge(self, move: tuple[Cell, Cell | None], sign: float) -> None:
         """Shift the line of `move` NUDGE_M to its left (sign +1) or right (-1), up to NUDGE_MAX_M."""
