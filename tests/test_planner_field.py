@@ -1,5 +1,6 @@
-"""Reach-in cells: a cell whose centre the cable reaches, but only past the margin under L, is
-entered as far as the margin allows instead of being left uncovered."""
+"""Planner behaviour field runs asked for. Reach-in cells: a cell whose centre the cable reaches,
+but only past the margin under L, is entered as far as the margin allows instead of being left
+uncovered. Steps found no way stay out of every route."""
 
 import math
 
@@ -64,3 +65,20 @@ def test_with_a_margin_every_cell_within_reach_depth_is_entered(seed):
     assert rep["max_payout_m"] <= w.cable_length - margin + 1e-6
     assert rep["cable_crossings"] == 0 and rep["returned_to_base"]
     assert not math.isnan(rep["ratio"])
+
+
+def test_the_descent_route_never_retries_a_step_the_robot_was_stopped_on():
+    """A covered step found no way (a bump between two covered cells) must not come back in
+    a route down V̄: lab-map seed 1 bumped on the same step eight times and gave up coverage."""
+    from tc_robot.core.planner.tc import TCPlanner
+
+    p = TCPlanner((0.17, 0.17), 0.34, 20.0)
+    p.start()
+    for c in [(1, 0), (2, 0), (3, 0), (0, 1), (1, 1), (2, 1), (3, 1)]:
+        p.grid.set_state(c, COVERED)
+    p._recompute_vbar()
+    assert p._descent_chain((3, 0)) == [(3, 0), (2, 0), (1, 0), (0, 0)]
+    p.on_blocked((2, 0), (1, 0))  # covered: the step is marked no way
+    chain = p._descent_chain((3, 0))
+    steps = set() if chain is None else {frozenset(s) for s in zip(chain, chain[1:], strict=False)}
+    assert frozenset({(1, 0), (2, 0)}) not in steps

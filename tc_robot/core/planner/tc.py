@@ -835,7 +835,8 @@ class TCPlanner:
         return cands[0] if cands else None
 
     def _descent_chain(self, c: Cell) -> list[Cell] | None:
-        """c, then downhill in V̄ through covered cells to S (None if it gets stuck)."""
+        """c, then downhill in V̄ through covered cells to S (None if it gets stuck), by steps the
+        robot was not stopped on (else a route along it retries a step that failed)."""
         chain = [c]
         here = c
         for _ in range(100000):
@@ -845,7 +846,7 @@ class TCPlanner:
             best = None
             for d in NEIGHBOURS:
                 q = _add(here, d)
-                if self._covered(q):
+                if self._covered(q) and self._step_ok(here, q):  # never over a step found no way
                     key = (self.grid.vbar(q), q)
                     if key[0] < v - 1e-9 and (best is None or key < best):
                         best = key
