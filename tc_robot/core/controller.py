@@ -35,6 +35,7 @@ from tc_robot.core.profiles import Profile, body_diameter
 from tc_robot.core.sensing import SensorGeometry, classify_neighbour, create2_light_bumper, sensors_for
 from tc_robot.core.tether_proto import TetherParser, TetherReading
 from tc_robot.core.tracker import CellTracker
+from tc_robot.core.trail import Trail
 
 Cell = tuple[int, int]
 Point = tuple[float, float]
@@ -164,6 +165,8 @@ class Controller:
         self._move_grazes = 0
         self._corner_reseeds = 0
         self._lost_since: float | None = None
+        self.trail = Trail((0, 0))  # the robot's own way out, cell by cell (see _retrace_home)
+        self._retracing = False  # coverage abandoned: home the way the robot came
         self._way_back_pending = False
         self._backoff_legs = 1
         self._backoff_since: float | None = None
@@ -622,7 +625,18 @@ class Controller:
         self.motion.follow(points, start=start)
         return self._move_step(t)
 
+    def _set_cell(self, c: Cell) -> None:
+        self.cell = c
+        self.trail.visit(c)
+
     def _retreat_action(self) -> Action | None:
+        if self._retracing:
+            if self.cell == (0, 0):
+                return None
+            way = self.trail.way_home(self.cell)
+            if not way:
+                return None  # (not on the trail: _next_action says there is no way home)
+            return Action("retreat", tuple(way), (0, 0))
         fn: Callable[[], Action | None] | None = getattr(self.planner, "retreat_action", None)
         if fn is not None:
             return fn()
@@ -666,7 +680,7 @@ class Controller:
                 if not self._path_cells:
                     break
                 c = self._path_cells.pop(0)
-                self.cell = c
+                self._set_cell(c)
                 if self._path_cells:
                     self.planner.on_arrival(c, {})
                     self._planner_events(t)
@@ -819,7 +833,7 @@ class Controller:
             # in the cell; back off a little and carry on as if it had stopped on the centre.
             self._log(t, 2, f"bump on arrival in {nxt}: treated as arrived")
             self._path_cells.pop(0)
-            self.cell = nxt
+            self._set_cell(nxt)
             if self._path_cells:
                 self.planner.on_arrival(nxt, {})
                 self._planner_events(t)
@@ -1083,21 +1097,72 @@ class Controller:
         place (over the real cable, into walls), so the robot stops and asks for a hand.
         """
         s = self.state
-        if s.phase in ("done", "stopped") or math.isnan(innovation) or abs(innovation) < self.D:
+        if (
+            s.phase in ("done", "stopped")
+            or self._retracing
+            or math.isnan(innovation)
+            or abs(innovation) < self.D
+        ):
             self._lost_since = None
             return []
         if self._lost_since is None:
             self._lost_since = t
         if t - self._lost_since < LOST_S:
             return []
+        return self._retrace_home(t, innovation)
+
+    def _retrace_home(self, t: float, innovation: float) -> list[bytes]:
+        """The reel and the model disagree for good: abandon coverage, home the way the robot came.
+
+        Whichever is wrong, the cable model (a wrap it does not have, a snag on something the map
+        does not know) or the pose, no plan over the model can be trusted: a retreat along the
+        model's cable may wind the real one. The robot's own trail, driven backwards, unwinds the
+        cable whatever it is caught on. If the pose is what is wrong, the trail bumps; the stuck
+        rule (2 * STUCK_BUMPS in one cell while aborting) then stops the robot for a hand.
+        """
+        s = self.state
+        way = self.trail.way_home(self.cell)
+        if way is None:
+            self._log(
+                t,
+                4,
+                f"lost: the reel's payout and the estimate disagree by {abs(innovation):.2f} m for"
+                f" {LOST_S:.0f} s and {self.cell} is not on the robot's trail; stopping, the robot"
+                " needs a hand",
+            )
+            s.aborting = "lost"
+            return self._finish(t)
+        self._lost_since = None
+        self._retracing = True
+        kind = "longer" if innovation > 0 else "shorter"
         self._log(
             t,
             4,
-            f"lost: the reel's payout and the estimate disagree by {abs(innovation):.2f} m for"
-            f" {LOST_S:.0f} s; stopping, the robot needs a hand",
+            f"lost: the reel's payout ({s.payout_m:.2f} m) is {abs(innovation):.2f} m {kind} than the"
+            f" cable model for {LOST_S:.0f} s: the cable is not where the model puts it; abandoning"
+            f" coverage and retracing the robot's own path home ({len(way)} cells)",
         )
-        s.aborting = "lost"
-        return self._finish(t)
+        self._emit(
+            t,
+            "/planner/event",
+            {
+                "kind": "retrace",
+                "why": f"payout {kind} than the model",
+                "innovation_m": round(float(innovation), 4),
+                "payout_m": round(s.payout_m, 4),
+                "cells": len(way),
+            },
+        )
+        s.aborting = "lost: retracing the way out"
+        if s.phase in ("moving", "sensing"):
+            self.motion.cancel()
+            self._looks = []
+            self._looking = None
+            s.phase = "backoff"
+            self.action = None
+            self._path_cells = []
+            self.motion.follow([self._home(self.cell)])
+        return self._wheels(t, (0, 0), "retrace")
 
     def _reel_worth_fusing(self, t: float) -> bool:
         """Fuse a reel reading only after the robot moved (or now and then while it stands).
