@@ -10,7 +10,7 @@ import pytest
 
 from tc_robot.config import RunConfig
 from tc_robot.core.calibration import load_calibration
-from tc_robot.core.controller import CORNER_SIGMA_M, PAYOUT_HOLD_S, Controller, stop_commands
+from tc_robot.core.controller import CORNER_SIGMA_M, LOST_S, PAYOUT_HOLD_S, Controller, stop_commands
 from tc_robot.core.grid import COVERED, OBSTACLE
 from tc_robot.core.oi import commands as cmd
 from tc_robot.core.oi import packets as P
@@ -361,9 +361,10 @@ def test_a_move_that_keeps_grazing_a_known_wall_is_given_up_not_retried_until_th
     assert not ctl.planner._step_ok((3, 0), (4, 0))  # covered stays covered, the step is no way
 
 
-def test_a_payout_a_cell_off_the_estimate_for_seconds_stops_the_robot_as_lost():
+def test_a_payout_a_cell_off_the_estimate_for_seconds_off_the_trail_stops_the_robot_as_lost():
     ctl = make_controller()
     ctl.state.phase = "moving"
+    ctl.cell = (5, 5)  # (not a cell the robot drove to: no way back it knows of)
     off = 1.2 * ctl.D
     assert ctl._check_lost(0.0, off) == []
     assert ctl._check_lost(3.0, 0.01) == []  # agreed again: the clock restarts
@@ -425,3 +426,102 @@ def test_a_move_held_at_l_for_long_stops_the_robot_instead_of_waiting_forever():
             break
     assert ctl.state.reason == "aborted: held at L" and out == stop_commands()
     assert 0.015 * k > PAYOUT_HOLD_S
+
+
+def test_a_payout_off_the_model_for_seconds_retraces_the_robots_own_way_home_instead_of_stopping():
+    # The reel reads 1.5 m more than the model (the cable caught on something the map does not
+    # know): a plan over the model cannot be trusted, but the way the robot came unwinds the cable
+    # whatever it is caught on. Before: the run stopped there, away from S, "lost".
+    ctl = make_controller()
+    ctl.planner.start()
+    for c in ((1, 0), (2, 0), (2, 1), (3, 1), (2, 1), (2, 2)):  # (3, 1) and back: no detour home
+        ctl._set_cell(c)
+    ctl.state.phase = "sensing"
+    assert ctl._check_lost(0.0, 1.5) == []
+    out = ctl._check_lost(LOST_S + 0.1, 1.5)
+    assert ctl.state.phase == "backoff" and ctl.state.aborting.startswith("retracing")
+    assert ctl.state.wheels == (0, 0) and len(out) <= 1
+    act = ctl._retreat_action()
+    assert act.kind == "retreat" and act.path == ((2, 1), (2, 0), (1, 0), (0, 0))
+    assert any(r[0] == "/planner/event" and r[2]["kind"] == "retrace" for r in ctl._records)
+    assert ctl._check_lost(2 * LOST_S + 1, 1.5) == []  # retracing: not asked again
+    ctl.cell = (0, 0)
+    assert ctl._retreat_action() is None  # home: the run ends (retreat finished)
+
+
+def test_a_payout_well_under_a_phantom_wrap_lets_go_of_it_in_the_estimate_and_the_planner():
+    # A wall of cells x = 1, y = -2..2 marked blocked, the robot went round it over the top to
+    # (2, -2): the models wrap both top corners (8.1 D). The reel reads the straight 2.8 D: the
+    # obstacle does not fill those cells and the real cable slid through. Both models let go of
+    # the two corners (before: the payout was rejected until the run stopped, lost).
+    ctl = make_controller()
+    D, (bx, by) = ctl.D, ctl.base
+    pl, g = ctl.planner, ctl.planner.grid
+    pl.start()
+    for i in range(-1, 4):
+        for j in range(-3, 5):
+            g.set_state((i, j), OBSTACLE if i == 1 and -2 <= j <= 2 else COVERED)
+    pl._rebuild_cable()
+    route = [(0, 3), (2, 3), (2, -2)]
+    for i, j in route:
+        p = (bx + i * D, by + j * D)
+        ctl.cable.move_to(p)
+        pl.cable.move_to(p)
+    assert len(ctl.cable.corners()) == 3 and len(pl.cable.anchors) == 3
+    end = (bx + 2 * D, by - 2 * D)
+    ctl.localizer.reset((*end, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    straight = math.dist(ctl.base, end)
+    ctl.state.payout_m = straight - 0.01
+    ctl.state.phase = "moving"
+    innovation = ctl.state.payout_m - ctl.cable.length()
+    assert innovation < -5 * D
+    assert ctl._check_lost(0.0, innovation) == []
+    assert ctl._check_lost(LOST_S + 0.1, innovation) == []
+    assert ctl.cable.corners() == [ctl.base] and abs(ctl.cable.length() - straight) < 1e-6
+    assert pl.cable.anchors == [ctl.base] and pl.cable.length() >= straight - 0.01 - 1e-9
+    assert not ctl.state.aborting and ctl.state.phase == "moving"
+    ev = [r[2] for r in ctl._records if r[0] == "/planner/event" and r[2]["kind"] == "cable_let_go"]
+    assert len(ev) == 1 and ev[0]["planner_dropped"] == 2
+
+
+def test_a_planner_with_no_way_home_over_its_model_is_not_the_end_the_robot_retraces_its_way():
+    # The planner's cable model, out of step with the real cable, finds no way home from (2, 1):
+    # before, the run stopped there ("no way home"); the way the robot came is one.
+    ctl = make_controller()
+    ctl.planner.start()
+    for c in ((1, 0), (1, 1), (2, 1)):
+        ctl._set_cell(c)
+    ctl.planner.next_action = lambda: None
+    ctl.planner.retreat_action = lambda: None
+    ctl.state.phase = "sensing"
+    ctl._next_action(0.0)
+    assert ctl.state.phase == "moving" and ctl.action.path == ((1, 1), (1, 0), (0, 0))
+    assert ctl.state.aborting.startswith("retracing")
+
+
+def test_retracing_goes_round_a_step_that_keeps_bumping_but_never_round_an_obstacle():
+    ctl = make_controller()
+    ctl.planner.start()
+    g = ctl.planner.grid
+    for i in range(4):
+        for j in range(3):
+            g.set_state((i, j), COVERED)
+    g.set_state((2, 1), OBSTACLE)
+    # Out round the obstacle (2, 1) and back towards S above it.
+    for c in ((1, 0), (2, 0), (3, 0), (3, 1), (3, 2), (2, 2), (1, 2)):
+        ctl._set_cell(c)
+    ctl._retracing = True
+    ctl._retrace_bumps[((1, 2), (2, 2))] = 2
+    # Every way round the bumped step would leave the cable wound round (2, 1): no detour.
+    assert ctl._retreat_action().path == ((2, 2), (3, 2), (3, 1), (3, 0), (2, 0), (1, 0), (0, 0))
+    # With nothing but covered cells round the bumped step, the robot goes round it.
+    ctl2 = make_controller()
+    ctl2.planner.start()
+    for i in range(3):
+        for j in range(3):
+            ctl2.planner.grid.set_state((i, j), COVERED)
+    for c in ((1, 0), (2, 0), (2, 1)):
+        ctl2._set_cell(c)
+    ctl2._retracing = True
+    ctl2._retrace_bumps[((2, 1), (2, 0))] = 2
+    assert ctl2._retreat_action().path == ((1, 1), (1, 0), (0, 0))

@@ -9,6 +9,8 @@ every frame, so wrap and unwrap happen where the robot really is, not where the 
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from tc_robot.core.cable import Cable
@@ -38,16 +40,44 @@ class EstimatedCable:
                 return
         # Rebuild over the new obstacle set, replaying the old cable's points: they lie in space
         # the robot has covered, which no newly found obstacle overlaps, so the homotopy is kept.
+        self.cable = self._replayed(self.cable.points())
+        self._obstacles = n
+        self.rebuilds += 1
+
+    def _replayed(self, points: list[Point]) -> Cable:
+        g = self.grid
         lo, cols, rows = g.window(pad=2 * PAD)
         blocked = np.asarray(g.states_in(lo, cols, rows) == OBSTACLE)
-        old = self.cable.points()
         cab = Cable.from_cells(g.base, blocked, g.window_origin(lo), g.cell_size)
-        for p in old[1:]:
+        for p in points[1:]:
             cab.move_to(p)
-        self.cable = cab
-        self._obstacles = n
         self._window = (lo, cols, rows)
-        self.rebuilds += 1
+        return cab
+
+    def lengths_dropping(self, p: Point) -> list[float]:
+        """The cable's length to p with its last k wrap corners let go of, for k = 0, 1, ... ."""
+        a = self.cable.anchors
+        cum = [0.0]
+        for u, v in zip(a[:-1], a[1:], strict=True):
+            cum.append(cum[-1] + math.dist(u, v))
+        return [cum[j] + math.dist(a[j], p) for j in range(len(a) - 1, -1, -1)]
+
+    def drop_last(self, k: int, p: Point) -> bool:
+        """Let go of the last k wrap corners: the cable runs straight from the one before to p.
+
+        The cable is rebuilt over the same obstacles through the corners kept, then p; False (and
+        nothing changed) if that does not give exactly those corners back."""
+        keep = self.cable.anchors[: len(self.cable.anchors) - k]
+        if k <= 0 or not keep:
+            return False
+        self._refresh()
+        cab = self._replayed([*keep, p])
+        if len(cab.anchors) != len(keep) or any(
+            math.dist(u, v) > 1e-6 for u, v in zip(cab.anchors, keep, strict=True)
+        ):
+            return False
+        self.cable = cab
+        return True
 
     def move_to(self, p: Point) -> None:
         self._refresh()

@@ -62,6 +62,9 @@ NUDGE_M = 0.025  # each such bump moves that move's line this far away from the 
 NUDGE_MAX_M = 0.05  # ... up to this far
 HOME_PAYOUT_M = 0.1  # payout under this at the S cell: home with the cable retracted
 LOST_S = 5.0  # the payout off the estimate by a cell's width this long: lost, stop
+DROP_AGREE_M = 0.5  # the payout this close (x D) to the cable with its last wraps let go: adopt it
+DROP_EXCLUDE_M = 1.0  # ... and at least this far (x D) under each cable holding more of them
+MAX_DROPS = 3  # wraps let go of this many times in a run; after that a disagreement retraces
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
 STATUS_PERIOD_S = 1.0
 GRID_PERIOD_S = 1.0
@@ -167,6 +170,8 @@ class Controller:
         self._lost_since: float | None = None
         self.trail = Trail((0, 0))  # the robot's own way out, cell by cell (see _retrace_home)
         self._retracing = False  # coverage abandoned: home the way the robot came
+        self._retrace_bumps: dict[tuple[Cell, Cell], int] = {}  # trail steps bumped, retracing
+        self._drops = 0  # times the cable model let go of wraps the reel said it does not hold
         self._way_back_pending = False
         self._backoff_legs = 1
         self._backoff_since: float | None = None
@@ -599,12 +604,24 @@ class Controller:
     def _next_action(self, t: float) -> list[bytes]:
         s = self.state
         if s.aborting:
-            act = self._retreat_action()
+            act = self._retreat_action(t)
         else:
             act = self.planner.next_action()
         self._planner_events(t)
+        away = self.cell != (0, 0) or s.payout_m > HOME_PAYOUT_M
+        if act is None and away and not self._retracing and self.trail.way_home(self.cell):
+            # The planner finds no way home over its cable model (a wrap it let go of, or one it
+            # never had, leaves it out of step with the real cable): the way the robot came is one.
+            way = self.trail.way_home(self.cell) or []
+            self._start_retrace(
+                t,
+                "no way home by the cable model",
+                f"the planner finds no way home from {self.cell} along its cable model",
+                len(way),
+            )
+            act = self._retreat_action(t)
         if act is None:
-            if not s.aborting and (self.cell != (0, 0) or s.payout_m > HOME_PAYOUT_M):
+            if not s.aborting and away:
                 # The planner has no move left but the robot is not home: no way back was found.
                 # Do not report success; stop here and say so.
                 self._log(t, 4, f"no way home from {self.cell}: stopping; the robot needs a hand")
@@ -629,14 +646,68 @@ class Controller:
         self.cell = c
         self.trail.visit(c)
 
-    def _retreat_action(self) -> Action | None:
+    def _retreat_action(self, t: float | None = None) -> Action | None:
         if self._retracing:
             if self.cell == (0, 0):
                 return None
             way = self.trail.way_home(self.cell)
+            if way and self._retrace_bumps.get((self.cell, way[0]), 0) >= 2:
+                nxt = way[0]
+                if self._retrace_detour(way):
+                    way = self.trail.way_home(self.cell)
+                    if t is not None:
+                        self._log(
+                            t,
+                            3,
+                            f"retracing: the step {self.cell} -> {nxt} keeps bumping; round it by {way[:4]}",
+                        )
+                        self._emit(
+                            t,
+                            "/planner/event",
+                            {
+                                "kind": "retrace_detour",
+                                "cell": list(self.cell),
+                                "via": [list(c) for c in way[:4]],
+                            },
+                        )
             if not way:
                 return None  # (not on the trail: _next_action says there is no way home)
             return Action("retreat", tuple(way), (0, 0))
+
+    def _retrace_detour(self, way: list[Cell]) -> bool:
+        """The trail's next step keeps bumping (an obstacle off the grid, the estimate a few cm off
+        where it once passed): go round it through covered cells to a trail cell a few steps on,
+        provided the loop the detour makes with the trail encloses no cell that is not covered
+        (then the cable, which lies along the trail, is unwound the same way)."""
+        from tc_robot.core.geometry import point_in_polygon
+
+        g = self.planner.grid
+        here = self.cell
+        if self.trail.cells[-1] != here:
+            return False
+
+        def step_ok(a: Cell, b: Cell) -> bool:
+            return self._retrace_bumps.get((a, b), 0) < 2 and self._retrace_bumps.get((b, a), 0) < 2
+
+        for k in range(1, min(len(way), 8)):
+            goal = way[k]
+            path = shortest_path(here, goal, lambda c: g.state(c) == COVERED, edge_ok=step_ok)
+            if not path or len(path) > k + 4:
+                continue
+            loop = [here, *path, *way[:k][::-1]]
+            poly = [(float(c[0]), float(c[1])) for c in loop]
+            xs, ys = [c[0] for c in loop], [c[1] for c in loop]
+            inside = [
+                (i, j)
+                for i in range(min(xs), max(xs) + 1)
+                for j in range(min(ys), max(ys) + 1)
+                if g.state((i, j)) != COVERED and point_in_polygon((float(i), float(j)), poly)
+            ]
+            if inside:
+                continue
+            self.trail.reroute(here, k, path)
+            return True
+        return False
         fn: Callable[[], Action | None] | None = getattr(self.planner, "retreat_action", None)
         if fn is not None:
             return fn()
@@ -818,6 +889,8 @@ class Controller:
             # into may be a partial obstacle (or a graze), whose face is not on the cell edge.
             k = NEIGHBOURS.index((hit[0] - self.cell[0], hit[1] - self.cell[1]))
             self._wall_fix(t, k, self._body_radius, BUMP_FIX_SIGMA_M, "bump")
+        if self._retracing and nxt is not None:
+            self._retrace_bumps[(self.cell, nxt)] = self._retrace_bumps.get((self.cell, nxt), 0) + 1
         self._bumps_here = self._bumps_here + 1 if self._bump_cell == self.cell else 1
         self._bump_cell = self.cell
         if self._bumps_here >= 2 * STUCK_BUMPS and s.aborting:
@@ -1109,7 +1182,115 @@ class Controller:
             self._lost_since = t
         if t - self._lost_since < LOST_S:
             return []
+        if innovation < 0 and self._drops < MAX_DROPS and self._let_go_of_phantom_wraps(t):
+            self._lost_since = None
+            return []
         return self._retrace_home(t, innovation)
+
+    def _let_go_of_phantom_wraps(self, t: float) -> bool:
+        """The reel reads well under the cable model: is the model holding wraps the cable is not?
+
+        Off the grid, an obstacle that reaches into a cell without filling it gets the cell marked
+        blocked (by a bump or the light bumper), and the model wraps the cell's corner where the
+        real cable slides past inside the cell. The reel measures the real length to a few mm:
+        the hypotheses are the model with its last k wrap corners let go of (k = 1, 2, ...); the
+        one with the fewest let go whose length agrees with the payout (DROP_AGREE_M D), every one
+        with fewer being at least DROP_EXCLUDE_M D longer, is adopted, by the cable estimate (and
+        so the EKF's corner states) and by the planner's model. The planner's model lets go only
+        of wraps without which it is still no shorter than the reel says the real cable is: its
+        length is what keeps moves inside L.
+        """
+        s = self.state
+        x, y, _ = self.localizer.pose
+        payout = s.payout_m
+        lengths = self.cable.lengths_dropping((x, y))
+        k = next(
+            (
+                k
+                for k in range(1, len(lengths))
+                if abs(lengths[k] - payout) <= DROP_AGREE_M * self.D
+                and all(lengths[j] - payout >= DROP_EXCLUDE_M * self.D for j in range(k))
+            ),
+            None,
+        )
+        if k is None:
+            return False
+        corners = self.cable.corners()
+        dropped = corners[len(corners) - k :]
+        if not self.cable.drop_last(k, (x, y)):
+            return False
+        self._drops += 1
+        planner_k = self._planner_let_go(payout + 0.0)
+        pretty = ", ".join(f"({a:.2f}, {b:.2f})" for a, b in dropped)
+        self._log(
+            t,
+            3,
+            f"the reel's payout ({payout:.2f} m) is {lengths[0] - payout:.2f} m under the cable model"
+            f" for {LOST_S:.0f} s: the cable does not hold the wrap corner(s) {pretty} (cells marked"
+            f" blocked where the obstacle does not fill them); let go of them: model {lengths[k]:.2f} m,"
+            f" the planner's model let go of {planner_k}",
+        )
+        self._emit(
+            t,
+            "/planner/event",
+            {
+                "kind": "cable_let_go",
+                "corners": [[round(a, 4), round(b, 4)] for a, b in dropped],
+                "payout_m": round(payout, 4),
+                "model_m": round(lengths[0], 4),
+                "adopted_m": round(lengths[k], 4),
+                "planner_dropped": planner_k,
+            },
+        )
+        return True
+
+    def _planner_let_go(self, payout: float) -> int:
+        """Let the planner's cable model go of its last wraps while it stays no shorter than the real
+        cable can be (the payout, plus the way from the robot to the model's robot end, the cell's
+        centre). Returns how many it let go of."""
+        from tc_robot.core.cable import Cable
+
+        pl = self.planner
+        cab = getattr(pl, "cable", None)
+        if cab is None:
+            return 0
+        x, y, _ = self.localizer.pose
+        end = cab.robot
+        need = payout + math.dist((x, y), end)
+        a = cab.anchors
+        cum = [0.0]
+        for u, v in zip(a[:-1], a[1:], strict=True):
+            cum.append(cum[-1] + math.dist(u, v))
+        j = len(a)
+        while j > 1 and cum[j - 2] + math.dist(a[j - 2], end) >= need:
+            j -= 1
+        if j == len(a):
+            return 0
+        g = pl.grid
+        lo, cols, rows = g.window(pad=1)
+        st = g.states_in(lo, cols, rows)
+        blocked = ~((st == FREE) | (st == COVERED))
+        new = Cable.from_cells(g.base, blocked, g.window_origin(lo), self.D)
+        for p in [*a[1:j], end]:
+            new.move_to(p)
+        if len(new.anchors) != j or new.length() < need - 1e-9:
+            return 0
+        pl.cable = new
+        return len(a) - j
+
+    def _start_retrace(self, t: float, why: str, message: str, cells: int, **extra: Any) -> None:
+        s = self.state
+        self._lost_since = None
+        self._retracing = True
+        self._log(
+            t, 4, f"{message}; abandoning coverage and retracing the robot's own path home ({cells} cells)"
+        )
+        self._emit(
+            t,
+            "/planner/event",
+            {"kind": "retrace", "why": why, "payout_m": round(s.payout_m, 4), "cells": cells, **extra},
+        )
+        s.aborting = "retracing the way out: " + why
 
     def _retrace_home(self, t: float, innovation: float) -> list[bytes]:
         """The reel and the model disagree for good: abandon coverage, home the way the robot came.
@@ -1132,28 +1313,15 @@ class Controller:
             )
             s.aborting = "lost"
             return self._finish(t)
-        self._lost_since = None
-        self._retracing = True
         kind = "longer" if innovation > 0 else "shorter"
-        self._log(
+        self._start_retrace(
             t,
-            4,
+            f"payout {kind} than the model",
             f"lost: the reel's payout ({s.payout_m:.2f} m) is {abs(innovation):.2f} m {kind} than the"
-            f" cable model for {LOST_S:.0f} s: the cable is not where the model puts it; abandoning"
-            f" coverage and retracing the robot's own path home ({len(way)} cells)",
+            f" cable model for {LOST_S:.0f} s: the cable is not where the model puts it",
+            len(way),
+            innovation_m=round(float(innovation), 4),
         )
-        self._emit(
-            t,
-            "/planner/event",
-            {
-                "kind": "retrace",
-                "why": f"payout {kind} than the model",
-                "innovation_m": round(float(innovation), 4),
-                "payout_m": round(s.payout_m, 4),
-                "cells": len(way),
-            },
-        )
-        s.aborting = "lost: retracing the way out"
         if s.phase in ("moving", "sensing"):
             self.motion.cancel()
             self._looks = []

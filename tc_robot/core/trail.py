@@ -39,5 +39,11 @@ class Trail:
                 return self.cells[:i][::-1]
         return None
 
+    def reroute(self, cell: Cell, k: int, detour: tuple[Cell, ...]) -> None:
+        """From `cell` (the trail's last), go home by `detour` (cell excluded, ending on the trail
+        cell k + 1 steps back) instead of the k + 1 steps of the trail."""
+        assert self.cells[-1] == cell and detour and self.cells[-k - 2] == detour[-1]
+        self.cells[len(self.cells) - k - 2 :] = [*detour[::-1], cell]
+
     def __len__(self) -> int:
         return len(self.cells)
