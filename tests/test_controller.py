@@ -525,3 +525,21 @@ def test_retracing_goes_round_a_step_that_keeps_bumping_but_never_round_an_obsta
     ctl2._retracing = True
     ctl2._retrace_bumps[((2, 1), (2, 0))] = 2
     assert ctl2._retreat_action().path == ((1, 1), (1, 0), (0, 0))
+
+
+def test_a_move_held_at_l_away_from_s_retraces_the_way_out_instead_of_stopping():
+    # The reel reads L where the model has cable to spare (the cable caught on something the map
+    # does not know): after PAYOUT_HOLD_S the robot heads home the way it came, it does not stop.
+    ctl = _near_l_ctl()
+    for i in range(1, 7):
+        ctl._set_cell((i, 0))
+    x0, y0 = ctl.base
+    ctl.state.phase = "moving"
+    ctl.motion.follow([(x0 + 2.34, y0)])
+    for k in range(800):
+        ctl._move_step(0.015 * k)
+        if ctl.state.aborting:
+            break
+    assert 0.015 * k > PAYOUT_HOLD_S and ctl.state.phase == "backoff"
+    assert ctl.state.aborting == "retracing the way out: held at L" and ctl.state.wheels == (0, 0)
+    assert ctl._retreat_action().path == tuple((i, 0) for i in range(5, -1, -1))

@@ -64,6 +64,7 @@ HOME_PAYOUT_M = 0.1  # payout under this at the S cell: home with the cable retr
 LOST_S = 5.0  # the payout off the estimate by a cell's width this long: lost, stop
 DROP_AGREE_M = 0.5  # the payout this close (x D) to the cable with its last wraps let go: adopt it
 DROP_EXCLUDE_M = 1.0  # ... and at least this far (x D) under each cable holding more of them
+DROP_MAX_SIGMA = 0.25  # ... only while the pose's 1σ is under this (x D)
 MAX_DROPS = 3  # wraps let go of this many times in a run; after that a disagreement retraces
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
 STATUS_PERIOD_S = 1.0
@@ -763,6 +764,19 @@ class Controller:
             elif t - self._payout_held_since > PAYOUT_HOLD_S:
                 # The plan keeps asking for cable the reel says is not there: the estimate or the
                 # cable model is off by more than the margins. Waiting changes nothing.
+                way = None if self._retracing else self.trail.way_home(self.cell)
+                if way:
+                    # The real cable is longer than the model: caught on something the map does
+                    # not know. Back the way the robot came, which unwinds it.
+                    self._payout_held_since = None
+                    self._start_retrace(
+                        t,
+                        "held at L",
+                        f"held at L for {PAYOUT_HOLD_S:.0f} s: the plan and the reel disagree",
+                        len(way),
+                    )
+                    self._back_to_cell_then_retrace()
+                    return self._wheels(t, (0, 0), "retrace")
                 self._log(
                     t,
                     4,
@@ -1201,6 +1215,8 @@ class Controller:
         length is what keeps moves inside L.
         """
         s = self.state
+        if self.localizer.sigma_xy > DROP_MAX_SIGMA * self.D:
+            return False  # the pose itself is in doubt: the length says nothing about the wraps
         x, y, _ = self.localizer.pose
         payout = s.payout_m
         lengths = self.cable.lengths_dropping((x, y))
@@ -1220,7 +1236,7 @@ class Controller:
         if not self.cable.drop_last(k, (x, y)):
             return False
         self._drops += 1
-        planner_k = self._planner_let_go(payout + 0.0)
+        planner_k = self._planner_let_go(payout)
         pretty = ", ".join(f"({a:.2f}, {b:.2f})" for a, b in dropped)
         self._log(
             t,
@@ -1323,14 +1339,19 @@ class Controller:
             innovation_m=round(float(innovation), 4),
         )
         if s.phase in ("moving", "sensing"):
-            self.motion.cancel()
-            self._looks = []
-            self._looking = None
-            s.phase = "backoff"
-            self.action = None
-            self._path_cells = []
-            self.motion.follow([self._home(self.cell)])
+            self._back_to_cell_then_retrace()
         return self._wheels(t, (0, 0), "retrace")
+
+    def _back_to_cell_then_retrace(self) -> None:
+        s = self.state
+        self.motion.cancel()
+        self._looks = []
+        self._looking = None
+        s.phase = "backoff"
+        self._after_backoff = "next"
+        self.action = None
+        self._path_cells = []
+        self.motion.follow([self._home(self.cell)])
 
     def _reel_worth_fusing(self, t: float) -> bool:
         """Fuse a reel reading only after the robot moved (or now and then while it stands).
