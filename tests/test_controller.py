@@ -543,3 +543,28 @@ def test_a_move_held_at_l_away_from_s_retraces_the_way_out_instead_of_stopping()
     assert 0.015 * k > PAYOUT_HOLD_S and ctl.state.phase == "backoff"
     assert ctl.state.aborting == "retracing the way out: held at L" and ctl.state.wheels == (0, 0)
     assert ctl._retreat_action().path == tuple((i, 0) for i in range(5, -1, -1))
+
+
+def test_a_retreat_stuck_in_a_cell_retraces_the_way_in_before_giving_up():
+    # Aborted (8 bumps), the retreat over the cable model keeps bumping in (2, 1): before, the
+    # 16th bump stopped the robot there; now it backs out the way it came, and only a retrace that
+    # is stuck as well stops it.
+    ctl = make_controller()
+    ctl.planner.start()
+    for c in ((1, 0), (1, 1), (2, 1)):
+        ctl._set_cell(c)
+    x0, y0 = ctl.base
+    ctl.localizer.reset((x0 + 2 * ctl.D, y0 + ctl.D, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl.state.aborting = "8 bumps without leaving cell (2, 1)"
+    ctl.state.phase = "moving"
+    ctl._bump_cell, ctl._bumps_here = (2, 1), 15
+    ctl._path_cells = [(3, 1)]
+    ctl._on_bump(0.0, SensorFrame({7: 0b11}))
+    assert (
+        ctl.state.phase == "backoff" and ctl.state.aborting == "retracing the way out: stuck in cell (2, 1)"
+    )
+    assert ctl._retreat_action().path == ((1, 1), (1, 0), (0, 0))
+    ctl._bumps_here = 15
+    ctl._path_cells = [(1, 1)]
+    ctl._on_bump(1.0, SensorFrame({7: 0b11}))
+    assert ctl.state.phase == "done" and ctl.state.reason == "aborted: stuck in cell (2, 1)"

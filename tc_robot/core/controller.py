@@ -907,6 +907,17 @@ class Controller:
             self._retrace_bumps[(self.cell, nxt)] = self._retrace_bumps.get((self.cell, nxt), 0) + 1
         self._bumps_here = self._bumps_here + 1 if self._bump_cell == self.cell else 1
         self._bump_cell = self.cell
+        way = None if self._retracing else self.trail.way_home(self.cell)
+        if self._bumps_here >= 2 * STUCK_BUMPS and s.aborting and way:
+            # The retreat over the cable model keeps running into something here: the way the
+            # robot came into this cell is one it has driven (and the one the cable lies along).
+            self._start_retrace(
+                t,
+                f"stuck in cell {self.cell}",
+                f"the retreat is stuck in cell {self.cell} ({self._bumps_here} bumps)",
+                len(way),
+            )
+            self._bumps_here = 0
         if self._bumps_here >= 2 * STUCK_BUMPS and s.aborting:
             # Cannot get out even to go home: stop here (wheels off) and say so.
             self._log(t, 4, f"stuck in cell {self.cell}: stopping; the robot needs a hand")
@@ -1298,6 +1309,7 @@ class Controller:
         s = self.state
         self._lost_since = None
         self._retracing = True
+        self._bumps_here = 0  # the retrace gets its own 2 * STUCK_BUMPS before "stuck"
         self._log(
             t, 4, f"{message}; abandoning coverage and retracing the robot's own path home ({cells} cells)"
         )
