@@ -1315,35 +1315,12 @@ class Controller:
         """Let the planner's cable model go of its last wraps while it stays no shorter than the real
         cable can be (the payout, plus the way from the robot to the model's robot end, the cell's
         centre). Returns how many it let go of."""
-        from tc_robot.core.cable import Cable
-
-        pl = self.planner
-        cab = getattr(pl, "cable", None)
-        if cab is None:
+        let_go = getattr(self.planner, "let_go_of_wraps", None)
+        robot_end = getattr(self.planner, "cable_points", lambda: [])()
+        if let_go is None or not robot_end:
             return 0
         x, y, _ = self.localizer.pose
-        end = cab.robot
-        need = payout + math.dist((x, y), end)
-        a = cab.anchors
-        cum = [0.0]
-        for u, v in zip(a[:-1], a[1:], strict=True):
-            cum.append(cum[-1] + math.dist(u, v))
-        j = len(a)
-        while j > 1 and cum[j - 2] + math.dist(a[j - 2], end) >= need:
-            j -= 1
-        if j == len(a):
-            return 0
-        g = pl.grid
-        lo, cols, rows = g.window(pad=1)
-        st = g.states_in(lo, cols, rows)
-        blocked = ~((st == FREE) | (st == COVERED))
-        new = Cable.from_cells(g.base, blocked, g.window_origin(lo), self.D)
-        for p in [*a[1:j], end]:
-            new.move_to(p)
-        if len(new.anchors) != j or new.length() < need - 1e-9:
-            return 0
-        pl.cable = new
-        return len(a) - j
+        return let_go(payout + math.dist((x, y), robot_end[-1]))
 
     def _start_retrace(self, t: float, why: str, message: str, cells: int, **extra: Any) -> None:
         s = self.state

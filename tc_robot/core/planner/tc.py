@@ -401,6 +401,37 @@ class TCPlanner:
         self.cable = cab
         self._cable_dirty = False
 
+    def let_go_of_wraps(self, min_length: float) -> int:
+        """Drop the cable model's last wrap corners while it stays at least `min_length` long: the
+        daemon's reel rules those wraps out (a cell marked blocked by a bump that the real cable
+        passes). The model must never be shorter than the real cable, so only as many go as the
+        length allows. Returns how many were dropped."""
+        cab = self.cable
+        if cab is None:
+            return 0
+        end = cab.robot
+        a = cab.anchors
+        cum = [0.0]
+        for u, v in zip(a[:-1], a[1:], strict=True):
+            cum.append(cum[-1] + math.dist(u, v))
+        j = len(a)
+        while j > 1 and cum[j - 2] + math.dist(a[j - 2], end) >= min_length:
+            j -= 1
+        if j == len(a):
+            return 0
+        from tc_robot.core.cable import Cable
+
+        lo, cols, rows = self.grid.window(pad=1)
+        st = self.grid.states_in(lo, cols, rows)
+        blocked = ~((st == FREE) | (st == COVERED))
+        new = Cable.from_cells(self.grid.base, blocked, self.grid.window_origin(lo), self.D)
+        for p in [*a[1:j], end]:
+            new.move_to(p)
+        if len(new.anchors) != j or new.length() < min_length - 1e-9:
+            return 0
+        self.cable = new
+        return len(a) - j
+
     def _merge_corridors(self, new_free: list[Cell]) -> None:
         """Two corridors whose open cells touch are one again (the covered area closed around
         something): their sub-lists merge into the current one."""
