@@ -345,6 +345,16 @@ def test_a_bump_contact_off_the_cell_edge_moves_the_corner_prior_but_never_fixes
     assert ctl._corner_prior((bx + D / 2, by + D / 2))[0] == pytest.approx((bx + D / 2, by + D / 2))
 
 
+def _bumps_blocking(ctl: Controller, target: tuple[int, int], bump: SensorFrame, n: int) -> list[int]:
+    """Bump n times driving into target; the planner's count of blocked events after each."""
+    out = []
+    for k in range(n):
+        ctl._path_cells = [target]
+        ctl._on_bump(float(k), bump)
+        out.append(sum(e.kind == "blocked" for e in ctl.planner.events))
+    return out
+
+
 def test_a_move_that_keeps_grazing_a_known_wall_is_given_up_not_retried_until_the_abort():
     # Driving east along a wall to the south, the front-right bumper touches it: a graze, the
     # robot backs off and retries. Furniture poking over its cell edge grazes on every try; the
@@ -358,12 +368,7 @@ def test_a_move_that_keeps_grazing_a_known_wall_is_given_up_not_retried_until_th
     g.set_state((3, -1), OBSTACLE)
     x0, y0 = ctl.base
     ctl.localizer.reset((x0 + 3 * ctl.D, y0, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
-    right_bump = SensorFrame({7: 0b01})
-    blocked = []
-    for k in range(3):
-        ctl._path_cells = [(4, 0)]
-        ctl._on_bump(float(k), right_bump)
-        blocked.append(sum(e.kind == "blocked" for e in ctl.planner.events))
+    blocked = _bumps_blocking(ctl, (4, 0), SensorFrame({7: 0b01}), 3)
     assert blocked == [0, 0, 1]
     assert not ctl.state.aborting
     assert not ctl.planner._step_ok((3, 0), (4, 0))  # covered stays covered, the step is no way
@@ -485,12 +490,7 @@ def test_a_side_bump_with_no_door_frame_to_explain_it_blocks_the_cell_the_second
         ctl._seen_clear.clear()  # touch sensing only (or the light bumper saw something there)
     else:
         ctl.planner.grid.set_state((9, 7), 0)  # unknown: no door beside us on the bumped side
-    left_bump = SensorFrame({7: 0b10})
-    blocked = []
-    for k in range(2):
-        ctl._path_cells = [(8, 8)]
-        ctl._on_bump(float(k), left_bump)
-        blocked.append(sum(e.kind == "blocked" for e in ctl.planner.events))
+    blocked = _bumps_blocking(ctl, (8, 8), SensorFrame({7: 0b10}), 2)
     assert blocked == [0, 1]
     assert not ctl._nudges
 
