@@ -398,14 +398,3 @@ def test_the_way_home_is_never_one_over_the_cable():
     home = p._home_path()
     if home is not None:
         assert check_path(p.cable, p.cell, home, p._center, float("inf")).reason != "crossing"
-
-
-def test_an_enclosed_cell_beside_the_arc_is_not_left_behind():
-    # Of equally near cells, the one with the fewest open or unknown cells beside it goes first
-    # (Warnsdorff): the lower-V̄ order went on along the arc at the top right of this world, left
-    # the two corner cells above it and came back 5 steps for them at the end (l/nD 1.37 -> 1.31).
-    run = run_ideal(random_world(29, "internal"), "tc")
-    rep = run.report
-    assert rep["coverage"] == 1.0 and rep["returned_to_base"] and rep["cable_crossings"] == 0
-    travels = [e for e in run.events if e.kind == "travel"]
-    assert max(len(e.path) for e in travels[-20:]) <= 2

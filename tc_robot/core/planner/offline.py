@@ -33,7 +33,6 @@ SEARCH_MAX_CELLS = 150
 class OfflinePlanner(TCPlanner):
     name = "offline"
     sweep_slack = 2.0  # cells of cable beyond V a sweep may carry (keeps the search in good classes)
-    fewest_ways_first = False  # the fallback keeps the V̄ order it was measured with
 
     def __init__(self, base, cell_size, cable_length, *, margin: float = 0.0, world) -> None:
         super().__init__(base, cell_size, cable_length, margin=margin)

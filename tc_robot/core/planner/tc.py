@@ -89,9 +89,6 @@ class TCPlanner:
     # more path on 100 random worlds (mean l/nD 1.70 against 1.53): at the end of each arc the robot
     # jumped back for the band's far end. Every route is checked against the cable model anyway.
     window_cells = math.inf
-    # Of equally near cells, the one with the fewest open or unknown cells beside it first
-    # (`_ways_on`); off keeps the V̄ order alone (the offline baseline's fallback).
-    fewest_ways_first = True
 
     def __init__(self, base: Point, cell_size: float, cable_length: float, *, margin: float = 0.0):
         self.grid = KnownGrid(base, cell_size)
@@ -561,12 +558,9 @@ class TCPlanner:
         window = {c: None for c in cells if self.grid.vbar(c) < band or self.window_cells == math.inf}
 
         def key(c: Cell) -> tuple:
-            # Nearest first (travel is the cost); then the fewest ways on (a cell left behind with
-            # few open or unknown cells round it is a dead end to come back for); then lower V̄,
-            # so the covered region keeps growing from S as the paper's contours do; the cell
-            # itself breaks exact ties.
-            ways = self._ways_on(c) if self.fewest_ways_first else 0
-            return (self._steps_to(c, dist), ways, round(self.grid.vbar(c), 9), c)
+            # Nearest first (travel is the cost); then lower V̄, so the covered region keeps
+            # growing from S as the paper's contours do; the cell itself breaks exact ties.
+            return (self._steps_to(c, dist), round(self.grid.vbar(c), 9), c)
 
         ranked = sorted(window, key=key)
         if self.stepping_stones and ranked and self._steps_to(ranked[0], dist) == 2:
@@ -584,15 +578,6 @@ class TCPlanner:
             if stones:
                 ranked.insert(0, stones[0][1])
         return ranked
-
-    def _ways_on(self, c: Cell) -> int:
-        """Open or unknown cells beside c (4-neighbours): where the robot could go on from c.
-
-        Warnsdorff's rule among equally near cells: the most enclosed one first. V̄ alone took
-        the next contour cell along an arc and left the enclosed one beside it, to come back for.
-        (Counting the eight neighbours changes the order round paper-fig6's B1 and B2, which the
-        paper's sequence fixes.)"""
-        return sum(1 for d in NEIGHBOURS if (q := _add(c, d)) in self.open or self.grid.state(q) == UNKNOWN)
 
     # ------------------------------------------------------------------ holes and saddle lines
     def _detect_holes(self, cell: Cell, old_field) -> None:
