@@ -657,3 +657,19 @@ def test_a_retreat_stuck_in_a_cell_retraces_the_way_in_before_giving_up():
     ctl._path_cells = [(1, 1)]
     ctl._on_bump(1.0, SensorFrame({7: 0b11}))
     assert ctl.state.phase == "done" and ctl.state.reason == "aborted: stuck in cell (2, 1)"
+
+
+def test_low_battery_abandons_coverage_and_retreats_home_along_the_cable():
+    from tc_robot.config import SafetyConfig
+    from tc_robot.shell.simloop import run_fullstack
+    from tc_robot.world import load_world
+
+    # The emulated battery starts at 2500 of 2696 mAh and drains ~7 mAh a minute: under 92.6 %
+    # within the first minute, a few cells out.
+    cfg = dataclasses.replace(
+        RunConfig(), safety=dataclasses.replace(SafetyConfig(), low_battery_fraction=0.926)
+    )
+    res = run_fullstack(load_world("small-room"), noise="none", config=cfg, max_sim_s=600)
+    assert res.status["aborting"].startswith("low battery")
+    assert 0.0 < res.report["coverage"] < 1.0
+    assert res.report["returned_to_base"]  # went home along the cable, not stopped where it was

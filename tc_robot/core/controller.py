@@ -684,6 +684,15 @@ class Controller:
             if not way:
                 return None  # (not on the trail: _next_action says there is no way home)
             return Action("retreat", tuple(way), (0, 0))
+        fn: Callable[[], Action | None] | None = getattr(self.planner, "retreat_action", None)
+        if fn is not None:
+            return fn()
+        # A planner without one: the shortest way home through covered cells.
+        if self.cell == (0, 0):
+            return None
+        g = self.planner.grid
+        path = shortest_path(self.cell, (0, 0), lambda c: g.state(c) == COVERED)
+        return None if not path else Action("retreat", tuple(path), (0, 0))
 
     def _retrace_detour(self, way: list[Cell]) -> bool:
         """The trail's next step keeps bumping (an obstacle off the grid, the estimate a few cm off
@@ -719,15 +728,6 @@ class Controller:
             self.trail.reroute(here, k, path)
             return True
         return False
-        fn: Callable[[], Action | None] | None = getattr(self.planner, "retreat_action", None)
-        if fn is not None:
-            return fn()
-        # A planner without one: the shortest way home through covered cells.
-        if self.cell == (0, 0):
-            return None
-        g = self.planner.grid
-        path = shortest_path(self.cell, (0, 0), lambda c: g.state(c) == COVERED)
-        return None if not path else Action("retreat", tuple(path), (0, 0))
 
     def _move_step(self, t: float) -> list[bytes]:
         s = self.state
