@@ -635,7 +635,7 @@ class Controller:
                 # Do not report success; stop here and say so.
                 self._log(t, 4, f"no way home from {self.cell}: stopping; the robot needs a hand")
                 s.aborting = f"no way home from {self.cell}"
-            elif s.aborting and (self.cell != (0, 0) or s.payout_m > HOME_PAYOUT_M):
+            elif s.aborting and away:
                 self._log(t, 4, f"the retreat found no way home from {self.cell}: stopping here")
             return self._finish(t)
         self.action = act
