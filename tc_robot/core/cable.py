@@ -212,6 +212,13 @@ class Cable:
         a = self._pts[-1]
         return self._cum[-1] + math.hypot(self._robot[0] - a[0], self._robot[1] - a[1])
 
+    def length_dropping(self, k: int, p: Point) -> float:
+        """The length to p of the cable with its last k wrap corners let go of (k = 0: as it is,
+        to p): straight from the anchor before them."""
+        j = len(self._pts) - 1 - k
+        a = self._pts[j]
+        return self._cum[j] + math.hypot(p[0] - a[0], p[1] - a[1])
+
     def length_if(self, p: Point) -> float:
         c = self.copy()
         c.move_to(p)

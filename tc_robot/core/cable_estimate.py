@@ -56,11 +56,7 @@ class EstimatedCable:
 
     def lengths_dropping(self, p: Point) -> list[float]:
         """The cable's length to p with its last k wrap corners let go of, for k = 0, 1, ... ."""
-        a = self.cable.anchors
-        cum = [0.0]
-        for u, v in zip(a[:-1], a[1:], strict=True):
-            cum.append(cum[-1] + math.dist(u, v))
-        return [cum[j] + math.dist(a[j], p) for j in range(len(a) - 1, -1, -1)]
+        return [self.cable.length_dropping(k, p) for k in range(len(self.cable.anchors))]
 
     def drop_last(self, k: int, p: Point) -> bool:
         """Let go of the last k wrap corners: the cable runs straight from the one before to p.

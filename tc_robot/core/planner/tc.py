@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -42,6 +43,9 @@ from tc_robot.core.grid import COVERED, FREE, NEIGHBOURS, OBSTACLE, UNKNOWN, Kno
 from tc_robot.core.planner import events as ev
 from tc_robot.core.planner.base import Action
 from tc_robot.core.planner.paths import Check, bfs, check_path, seg_dist, shortest_path
+
+if TYPE_CHECKING:
+    from tc_robot.core.cable import Cable
 
 Cell = tuple[int, int]
 Point = tuple[float, float]
@@ -384,19 +388,23 @@ class TCPlanner:
     def _rebuild_cable(self) -> None:
         """The cable model over every cell not known free, with the old cable's homotopy: replay its
         points (they lie in the old known free space, which only grows)."""
-        from tc_robot.core.cable import Cable
-
-        lo, cols, rows = self.grid.window(pad=1)
-        st = self.grid.states_in(lo, cols, rows)
-        blocked = ~((st == FREE) | (st == COVERED))
         old = self.cable_points()
-        cab = Cable.from_cells(self.grid.base, blocked, self.grid.window_origin(lo), self.D)
+        cab = self._cable_over_known()
         for p in old[1:]:
             cab.move_to(p)
         if not old:
             cab.move_to(self._center(self.cell))
         self.cable = cab
         self._cable_dirty = False
+
+    def _cable_over_known(self) -> Cable:
+        """A cable at S over every cell of the known window not known to be free."""
+        from tc_robot.core.cable import Cable
+
+        lo, cols, rows = self.grid.window(pad=1)
+        st = self.grid.states_in(lo, cols, rows)
+        blocked = ~((st == FREE) | (st == COVERED))
+        return Cable.from_cells(self.grid.base, blocked, self.grid.window_origin(lo), self.D)
 
     def let_go_of_wraps(self, min_length: float) -> int:
         """Drop the cable model's last wrap corners while it stays at least `min_length` long: the
@@ -408,26 +416,18 @@ class TCPlanner:
             return 0
         end = cab.robot
         a = cab.anchors
-        cum = [0.0]
-        for u, v in zip(a[:-1], a[1:], strict=True):
-            cum.append(cum[-1] + math.dist(u, v))
-        j = len(a)
-        while j > 1 and cum[j - 2] + math.dist(a[j - 2], end) >= min_length:
-            j -= 1
-        if j == len(a):
+        k = 0
+        while k < len(a) - 1 and cab.length_dropping(k + 1, end) >= min_length:
+            k += 1
+        if k == 0:
             return 0
-        from tc_robot.core.cable import Cable
-
-        lo, cols, rows = self.grid.window(pad=1)
-        st = self.grid.states_in(lo, cols, rows)
-        blocked = ~((st == FREE) | (st == COVERED))
-        new = Cable.from_cells(self.grid.base, blocked, self.grid.window_origin(lo), self.D)
-        for p in [*a[1:j], end]:
+        new = self._cable_over_known()
+        for p in [*a[1 : len(a) - k], end]:
             new.move_to(p)
-        if len(new.anchors) != j or new.length() < min_length - 1e-9:
+        if len(new.anchors) != len(a) - k or new.length() < min_length - 1e-9:
             return 0
         self.cable = new
-        return len(a) - j
+        return k
 
     def _merge_corridors(self, new_free: list[Cell]) -> None:
         """Two corridors whose open cells touch are one again (the covered area closed around
