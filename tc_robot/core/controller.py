@@ -487,12 +487,16 @@ class Controller:
         self._log(t, 3, f"abandoning coverage: {why}; retreating to S along the cable")
         self._emit(t, "/planner/event", {"kind": "abort", "why": why})
         if s.phase in ("moving", "sensing"):
-            self.motion.cancel()
-            self._looks = []
-            self._looking = None
-            s.phase = "backoff"
-            self.action = None
-            self.motion.follow([self._home(self.cell)])
+            self._back_to_cell()
+
+    def _back_to_cell(self) -> None:
+        """Drop the move or the looking under way and go back to this cell's place."""
+        self.motion.cancel()
+        self._looks = []
+        self._looking = None
+        self.state.phase = "backoff"
+        self.action = None
+        self.motion.follow([self._home(self.cell)])
 
     # ------------------------------------------------------------------ sensing
     def _begin_sensing(self, t: float) -> None:
@@ -618,10 +622,9 @@ class Controller:
             act = self.planner.next_action()
         self._planner_events(t)
         away = self.cell != (0, 0) or s.payout_m > HOME_PAYOUT_M
-        if act is None and away and not self._retracing and self.trail.way_home(self.cell):
+        if act is None and away and not self._retracing and (way := self.trail.way_home(self.cell)):
             # The planner finds no way home over its cable model (a wrap it let go of, or one it
             # never had, leaves it out of step with the real cable): the way the robot came is one.
-            way = self.trail.way_home(self.cell) or []
             self._start_retrace(
                 t,
                 "no way home by the cable model",
@@ -1004,18 +1007,18 @@ class Controller:
             self._bumps_here = self._bumps_here + 1 if self._bump_cell == self.cell else 1
             self._bump_cell = self.cell
             n, limit, what = self._bumps_here, STUCK_BUMPS, "bumps"
-        way = None if self._retracing else self.trail.way_home(self.cell)
-        if n >= 2 * limit and s.aborting and way:
-            # The retreat over the cable model keeps running into something here: the way the
-            # robot came into this cell is one it has driven (and the one the cable lies along).
-            self._start_retrace(
-                t,
-                f"stuck in cell {self.cell}",
-                f"the retreat is stuck in cell {self.cell} ({n} {what})",
-                len(way),
-            )
-            return None
         if n >= 2 * limit and s.aborting:
+            way = None if self._retracing else self.trail.way_home(self.cell)
+            if way:
+                # The retreat over the cable model keeps running into something here: the way
+                # the robot came into this cell is one it has driven (and the cable lies along).
+                self._start_retrace(
+                    t,
+                    f"stuck in cell {self.cell}",
+                    f"the retreat is stuck in cell {self.cell} ({n} {what})",
+                    len(way),
+                )
+                return None
             # Cannot get out even to go home: stop here (wheels off) and say so.
             self._log(t, 4, f"stuck in cell {self.cell}: stopping; the robot needs a hand")
             s.aborting = f"stuck in cell {self.cell}"
@@ -1373,15 +1376,9 @@ class Controller:
         return self._wheels(t, (0, 0), "retrace")
 
     def _back_to_cell_then_retrace(self) -> None:
-        s = self.state
-        self.motion.cancel()
-        self._looks = []
-        self._looking = None
-        s.phase = "backoff"
         self._after_backoff = "next"
-        self.action = None
         self._path_cells = []
-        self.motion.follow([self._home(self.cell)])
+        self._back_to_cell()
 
     def _reel_worth_fusing(self, t: float) -> bool:
         """Fuse a reel reading only after the robot moved (or now and then while it stands).
