@@ -140,28 +140,28 @@ def test_fast_writer_writes_the_same_file_as_mcap_writer():
     assert build(_Writer) == build(Writer)
 
 
-def test_encode_json_matches_json_dumps():
+def test_encode_json_is_compact_json_of_the_payload():
     payloads = [
         {
             "t": 0.1 + 0.2,
             "a": [1, 2.5, None, True],
             "s": '\u00e9"\n',
             "b": {"x": np.float64(0.1), "y": np.arange(3)},
+            "tiny": 1e-05,
         },
         {"t": 1.0, "tuple": (1, 2), "bytes": b"\x00\x01", "set": {3, 1, 2}, "n": np.int64(5), 7: "int key"},
     ]
     for p in payloads:
-        assert (
-            encode_json(p)
-            == json.dumps(p, separators=(",", ":"), allow_nan=False, default=_jsonable).encode()
-        )
-    # NaN and inf become null, at any depth; a cycle still fails
+        data = encode_json(p)
+        assert b", " not in data and b": " not in data  # compact separators
+        assert json.loads(data) == json.loads(json.dumps(p, default=_jsonable))  # the same values
+    # NaN and inf become null, at any depth; a cycle fails (write() drops such a message)
     assert encode_json({"t": float("nan"), "v": [float("inf"), {"w": np.array([1.0, np.nan])}]}) == (
         b'{"t":null,"v":[null,{"w":[1.0,null]}]}'
     )
     cyclic: dict = {"t": 1.0}
     cyclic["self"] = cyclic
-    with pytest.raises((ValueError, RecursionError)):
+    with pytest.raises(TypeError):
         encode_json(cyclic)
     assert encode_json({"t": 2.0}) == b'{"t":2.0}'  # and the encoder still works after a failure
 

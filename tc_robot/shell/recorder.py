@@ -30,6 +30,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import IO, Any, Literal
 
+import orjson
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
 from mcap.records import MessageIndex
@@ -180,44 +181,15 @@ def _jsonable(o: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(o).__name__}")
 
 
-def _finite(o: Any) -> Any:
-    """NaN/inf are not JSON; Foxglove would reject the message, so they become null."""
-    if isinstance(o, float):
-        return o if math.isfinite(o) else None
-    if isinstance(o, dict):
-        return {k: _finite(v) for k, v in o.items()}
-    if isinstance(o, list | tuple):
-        return [_finite(v) for v in o]
-    if hasattr(o, "tolist"):
-        return _finite(o.tolist())
-    return o
-
-
-def _compact_encoder() -> Callable[[Any, int], list[str]]:
-    """The chunks of json.dumps(o, separators=(",", ":"), allow_nan=False, default=_jsonable).
-
-    json.dumps builds a new encoder on every call, a third of the cost of a small message; this
-    one is built once. The C encoder is reused without circular-reference markers (a marker
-    table would keep stale entries after a NaN aborts an encoding); the core's payloads are
-    trees, and a cycle still fails (as a RecursionError, so write() drops it as before)."""
-    c_make = getattr(json.encoder, "c_make_encoder", None)
-    c_strings = getattr(json.encoder, "c_encode_basestring_ascii", None)
-    if c_make is None or c_strings is None:  # no C accelerator: the Python encoder, built once
-        encode = json.JSONEncoder(separators=(",", ":"), allow_nan=False, default=_jsonable).encode
-        return lambda o, _level: [encode(o)]
-    # (markers, default, string encoder, indent, key sep, item sep, sort_keys, skipkeys, allow_nan)
-    return c_make(None, _jsonable, c_strings, None, ":", ",", False, False, False)
-
-
-_encode_chunks = _compact_encoder()
+# orjson: about ten times json's C encoder on these small messages (the recorder's largest
+# cost in a simulated run). Non-finite floats become null, which Foxglove accepts; int keys become
+# strings as json makes them; dataclasses go through _jsonable (their to_dict), not orjson's own.
+_ORJSON_OPTIONS = orjson.OPT_NON_STR_KEYS | orjson.OPT_SERIALIZE_NUMPY | orjson.OPT_PASSTHROUGH_DATACLASS
 
 
 def encode_json(payload: dict[str, Any]) -> bytes:
-    try:
-        chunks = _encode_chunks(payload, 0)
-    except ValueError:
-        chunks = _encode_chunks(_finite(payload), 0)
-    return "".join(chunks).encode()
+    """Compact JSON of a message payload; raises TypeError on what cannot be encoded (a cycle)."""
+    return orjson.dumps(payload, default=_jsonable, option=_ORJSON_OPTIONS)
 
 
 # ---------------------------------------------------------------------------------------------
