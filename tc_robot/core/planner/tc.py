@@ -13,7 +13,8 @@ every arrival that reveals cells (on large maps: a grid-step bound in between, e
 arrivals, on loop closure and before O is declared empty). A new hole in the known free space is the
 paper's internal obstacle (step 3); its saddle line is where the winding angle of the shortest paths
 round it jumps by more than pi, and it is a virtual boundary for travel until the robot has
-retreated across it (paper step 3.4; after that the cable check guards the crossing).
+retreated across it (paper step 3.4: back along the cable until past the line, then on to the
+nearest open cell, see `_saddle_retreat`; after that the cable check guards the crossing).
 
 Split cells: covering a cell that breaks the current corridor's frontier (its open and unreachable
 cells, 8-connected) into more pieces; the nearest piece is continued, the others stacked. Pieces
@@ -53,6 +54,8 @@ Point = tuple[float, float]
 EIGHT = ((1, 0), (1, 1), (0, 1), (-1, 1), (-1, 0), (-1, -1), (0, -1), (1, -1))
 # Candidates whose direct path is tried before falling back to retreats (keeps decisions cheap).
 DIRECT_TRIES = 8
+# (Retreat end, cell) pairs checked for the retreat across a new saddle line, shortest sum first.
+SADDLE_TRIES = 24
 # A reach-in stop must lie at least this share of D inside the cell (from each of its edges), so
 # that the robot is in the cell for the tracker and the referee, not on its edge.
 REACH_IN_DEPTH = 0.25
@@ -143,6 +146,10 @@ class TCPlanner:
         # between them, or a door that closed): covered stays covered, but no route uses them.
         self._no_way: set[tuple[Cell, Cell]] = set()
         self._virtual = True  # whether paths respect saddle lines (off for a fallback search)
+        # A new saddle line was found: the next decision starts with the retreat across it.
+        self._saddle_due = False
+        # The travel planned with that retreat: (target, where the retreat ends, path).
+        self._then: tuple[Cell, Cell, tuple[Cell, ...]] | None = None
         self._started = False
         self._sensed_base = False
         self._done = False
@@ -214,12 +221,20 @@ class TCPlanner:
         if self._cable_dirty:
             self._rebuild_cable()
         self.plan = []
+        if self._saddle_due:
+            self._saddle_due = False
+            act = self._saddle_retreat()
+            if act is not None:
+                return act
         for _ in range(100000):  # each pass removes a corridor or defers/drops a cell
             if self.commit is not None and self.commit in self.open and self.commit not in self.deferred:
-                act = self._plan_to(self.commit, [self.commit])
+                act = self._after_retreat()
+                if act is None:
+                    act = self._plan_to(self.commit, [self.commit])
                 if act is not None:
                     return act
             self.commit = None
+            self._then = None
             # Travel steps from here through covered cells: what every choice below ranks by.
             dist = bfs(self.cell, self._covered, self._edge_ok)
             cid = self._current_corridor(dist)
@@ -603,6 +618,8 @@ class TCPlanner:
         self.holes = keep
         for cells in fresh:
             self._pending_cells.update(cells)
+        # TC's step 3.4 (greedy, the baseline, goes on nearest-first: no corridors, no retreat).
+        self._saddle_due = self._saddle_due or (bool(fresh) and self.use_corridors)
         self._compute_saddles()
         for cells in fresh:
             decreased = 0
@@ -725,6 +742,73 @@ class TCPlanner:
             if retreat:
                 self.commit = c
                 return self._retreat(retreat, "saddle_line" if self._saddle_pending else "cable")
+            return self._travel(c, travel, chk)
+        return None
+
+    def _saddle_retreat(self) -> Action | None:
+        """Paper step 3.4: retreat along the cable's path across the new saddle line.
+
+        The way home along the cable crosses the new line where the cable does; the retreat goes
+        past its last such step, and no further than the shortest way on needs: from any cell of
+        the cable's route after that step the robot may head for an open cell (of any sub-list on
+        the stack, as `_current_corridor` would rank them from there) reached in the good class,
+        and the retreat and that travel are chosen together, fewest steps in all first (the cell
+        then breaks ties as in `_candidates`). Before, the retreat was whatever route the nearest
+        cell of the current sub-list needed: paper-fig6 went 12 steps back round B1 to (-4, 3)
+        and 10 on to (3, 0), where 6 steps took it across the line and 6 more to the open cell
+        (-2, 11) beside it (l/nD: paper-fig6 1.470 -> 1.391; 160 random worlds of the kinds
+        1.517 -> 1.474 and 160 of no kind 1.539 -> 1.501, where greedy makes 1.501 and 1.532).
+        None if the cable does not cross the new line (the robot is on the line's side already;
+        the line stays a boundary until a retreat, as before) or no such route is found (the
+        route search of `_plan_to` takes over)."""
+        path = self._home_path()
+        if path is None:
+            return None
+        cells = (self.cell, *path)
+        last = None
+        for k in range(1, len(cells)):
+            a, b = cells[k - 1], cells[k]
+            if (min(a, b), max(a, b)) in self._pending_edges:
+                last = k
+        if last is None:
+            return None
+        top = self.stack[-1] if self.stack else None
+        stacked = set(self.stack)
+        opens = [c for c in self.open if c not in self.deferred and self.label.get(c) in stacked]
+        best: dict[Cell, tuple] = {}
+        for k in range(last, len(cells)):
+            dist = bfs(cells[k], self._covered, self._edge_ok)
+            for c in opens:
+                s = self._steps_to(c, dist)
+                if s < math.inf:
+                    key = (k + s, self.label.get(c) != top, round(self.grid.vbar(c), 9), c, k)
+                    if c not in best or key < best[c]:
+                        best[c] = key
+        for _, _, _, c, k in sorted(best.values())[:SADDLE_TRIES]:
+            travel = self._direct_path(c, cells[k])
+            if travel is None:
+                continue
+            retreat = tuple(path[:k])
+            chk = self._check(retreat + travel)
+            if chk.ok and self._good_class(c, chk.final_length):
+                cid = self.label[c]
+                if cid != top:
+                    self.stack.remove(cid)
+                    self.stack.append(cid)
+                    self._ncomp[cid] = len(self._components(cid))
+                self.commit = c
+                self._then = (c, cells[k], travel)
+                return self._retreat(retreat, "saddle_line")
+        return None
+
+    def _after_retreat(self) -> Action | None:
+        """The travel planned with the saddle-line retreat just made, if it still checks."""
+        then, self._then = self._then, None
+        if then is None or then[0] != self.commit or then[1] != self.cell:
+            return None
+        c, _, travel = then
+        chk = self._check(travel)
+        if chk.ok and self._good_class(c, chk.final_length):
             return self._travel(c, travel, chk)
         return None
 
