@@ -13,12 +13,13 @@ from tc_robot.core.calibration import load_calibration
 from tc_robot.core.controller import (
     CORNER_SIGMA_M,
     LOST_S,
+    MAX_DOCKS,
     PAYOUT_HOLD_S,
     STUCK_STALLS,
     Controller,
     stop_commands,
 )
-from tc_robot.core.grid import COVERED, OBSTACLE
+from tc_robot.core.grid import COVERED, FREE, OBSTACLE
 from tc_robot.core.oi import commands as cmd
 from tc_robot.core.oi import packets as P
 from tc_robot.core.oi.frames import SensorFrame
@@ -42,9 +43,11 @@ def frame(mode: int = MODE_SAFE, bumps: int = 0, cliff: int = 0, left: int = 0, 
     return encode_stream_frame(PROFILE.stream_packets, values)
 
 
-def reel(seq: int, metres: float) -> bytes:
+def reel(seq: int, metres: float, bearing_rad: float = 0.0) -> bytes:
     ticks = round(metres * PROFILE.tether.ticks_per_metre)
-    return encode_tether_line(TetherReading(seq, ticks, 0, "OK"), PROFILE.tether.bearing_ticks_per_rev)
+    per_rev = PROFILE.tether.bearing_ticks_per_rev
+    b = round(bearing_rad % (2 * math.pi) / (2 * math.pi) * per_rev) % per_rev
+    return encode_tether_line(TetherReading(seq, ticks, b, "OK"), per_rev)
 
 
 def test_start_enters_safe_not_full_and_starts_the_stream():
@@ -673,3 +676,119 @@ def test_low_battery_abandons_coverage_and_retreats_home_along_the_cable():
     assert res.status["aborting"].startswith("low battery")
     assert 0.0 < res.report["coverage"] < 1.0
     assert res.report["returned_to_base"]  # went home along the cable, not stopped where it was
+
+
+def _home_but_off(
+    wraps: list[tuple[int, int]], obstacle: tuple[int, int] = (2, 1)
+) -> tuple[Controller, tuple[float, float]]:
+    """The run is over (the planner has no move left) with the estimate in the S cell 5 cm east
+    of S and sure of it, and the real robot 19 cm north of S. The estimate's cable is moved
+    through `wraps` (cell offsets from S) first. The reel reports the real cable once."""
+    ctl = make_controller()
+    D, (bx, by) = ctl.D, ctl.base
+    g = ctl.planner.grid
+    ctl.planner.start()
+    for i in range(-2, 5):
+        for j in range(-2, 5):
+            g.set_state((i, j), OBSTACLE if (i, j) == obstacle else COVERED)
+    for i, j in wraps:
+        ctl.cable.move_to((bx + i * D, by + j * D))
+    ctl.planner.next_action = lambda: None
+    ctl.planner.retreat_action = lambda: None
+    est, truth, th = (bx + 0.05, by), (bx, by + 0.19), math.pi
+    ctl.localizer.reset((*est, th), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl.cable.move_to(est)
+    ctl._set_cell((0, 0))
+    to_s = math.atan2(by - truth[1], bx - truth[0]) - th  # in the robot's frame
+    ctl.on_tether_rx(reel(0, 0.19, to_s), 0.0)
+    ctl.state.phase = "sensing"
+    return ctl, truth
+
+
+@pytest.mark.parametrize("wraps", [[], [(3, 0), (3, 2), (1, 2)]], ids=["straight", "phantom wraps"])
+def test_home_by_the_estimate_but_not_by_the_reel_docks_by_the_reels_range_and_bearing(wraps):
+    # Before: "the retreat found no way home from (0, 0)" and the run ended 19 cm from S with
+    # 0.19 m of cable out (cluttered seed 1). The reel's range and bearing put the robot where
+    # it is; wraps the estimate's cable kept out there cannot be held by 0.19 m of cable.
+    ctl, truth = _home_but_off(wraps)
+    assert (len(ctl.cable.corners()) > 1) == bool(wraps)
+    ctl._next_action(1.0)
+    x, y, _ = ctl.localizer.pose
+    assert math.dist((x, y), truth) < 0.005
+    assert ctl.cable.corners() == [ctl.base]
+    assert ctl.state.phase == "moving" and not ctl.state.reason
+    ev = [r[2] for r in ctl._records if r[0] == "/planner/event" and r[2]["kind"] == "dock"]
+    assert len(ev) == 1 and ev[0]["attempt"] == 1 and abs(ev[0]["estimate_off_m"] - 0.197) < 0.005
+    # Driving: north to south, towards S (the robot faces west: it turns left first).
+    wheels = ctl.state.wheels
+    assert wheels != (0, 0) and wheels[0] > wheels[1]  # (right, left): turning left
+    # Arrived at S with the cable in: done, as a complete run.
+    ctl.localizer.reset((*ctl.base, -math.pi / 2), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl.state.payout_m = 0.01
+    ctl._next_action(2.0)
+    assert ctl.state.phase == "done" and ctl.state.reason == "complete"
+
+
+def test_docking_by_the_reel_is_tried_a_few_times_and_never_against_a_corner_it_could_hold():
+    ctl, _ = _home_but_off([])
+    for k in range(MAX_DOCKS):
+        ctl._next_action(1.0 + k)
+        assert ctl.state.phase == "moving"
+    ctl._next_action(10.0)
+    assert ctl.state.phase == "done" and ctl.state.reason.startswith("aborted: no way home")
+    # Round the cell east of S and back: a wrap at its corner 0.24 m from S could be real
+    # under 0.3 m of cable.
+    ctl, _ = _home_but_off([(0, 1), (2, 1), (2, -1), (0, -1)], obstacle=(1, 0))
+    corners = ctl.cable.corners()
+    assert len(corners) > 1 and min(math.dist(c, ctl.base) for c in corners[1:]) < 0.3
+    ctl.state.payout_m = 0.3
+    ctl._next_action(1.0)
+    assert ctl.state.phase == "done"
+    assert not [r for r in ctl._records if r[0] == "/planner/event" and r[2]["kind"] == "dock"]
+
+
+def _retraced_home_with_a_cell_given_up(aborting: str) -> Controller:
+    """A corridor east of S, (1, 0) to (3, 0): the planner covered (1, 0) and (2, 0), then gave
+    (3, 0) up for want of a path over its model and was done; the robot is back at S with the
+    cable in. `aborting`: why coverage had been abandoned."""
+    ctl = make_controller()
+    pl = ctl.planner
+    pl.start()
+    walls = {(0, 1): OBSTACLE, (0, -1): OBSTACLE}
+    pl.on_arrival((0, 0), {(1, 0): FREE, (-1, 0): OBSTACLE, **walls})
+    for i in (1, 2):
+        pl.on_arrival((i, 0), {(i + 1, 0): FREE, (i, 1): OBSTACLE, (i, -1): OBSTACLE})
+        ctl._set_cell((i, 0))
+    assert (3, 0) in pl.open
+    del pl.open[(3, 0)]
+    pl.dropped[(3, 0)] = None
+    pl._done = True
+    if aborting.startswith("retracing"):
+        ctl._start_retrace(0.0, aborting.split(": ", 1)[1], "the planner finds no way home", 2)
+    else:
+        ctl.state.aborting = aborting
+    for c in ((1, 0), (0, 0)):
+        pl.on_arrival(c, {})
+        ctl._set_cell(c)
+    ctl.state.payout_m = 0.02
+    ctl.state.phase = "sensing"
+    return ctl
+
+
+def test_home_by_the_trail_after_a_model_gave_up_starts_coverage_again_from_s():
+    # Before: the run ended at S "aborted: retracing the way out: ..." with (3, 0) never covered
+    # (cluttered seed 1: 94 %, cells next to S given up over a tangled model).
+    ctl = _retraced_home_with_a_cell_given_up("retracing the way out: no way home by the cable model")
+    ctl._next_action(1.0)
+    assert ctl.state.aborting == "" and ctl.state.phase == "moving"
+    assert ctl.action.target == (3, 0) and ctl.action.path[-1] == (3, 0)
+    ev = [r[2] for r in ctl._records if r[0] == "/planner/event" and r[2]["kind"] == "restart"]
+    assert [e["reopened"] for e in ev] == [[[3, 0]]]
+    assert ctl.trail.way_home((0, 0)) == []  # a new trail from S
+
+
+@pytest.mark.parametrize("aborting", ["low battery (20 %)", "stuck in cell (1, 0)"])
+def test_other_aborts_end_at_s_without_starting_again(aborting):
+    ctl = _retraced_home_with_a_cell_given_up(aborting)
+    ctl._next_action(1.0)
+    assert ctl.state.phase == "done" and ctl.state.reason == "aborted: " + aborting

@@ -398,3 +398,46 @@ def test_the_way_home_is_never_one_over_the_cable():
     home = p._home_path()
     if home is not None:
         assert check_path(p.cable, p.cell, home, p._center, float("inf")).reason != "crossing"
+
+
+def test_restart_at_base_covers_the_given_up_cells_with_a_model_straight_from_s():
+    # The daemon gave up coverage over a model out of step with the real cable and drove the
+    # robot's own trail home (which unwinds the real cable): at S with the cable in, the planner
+    # starts again from S and covers what it had given up, then comes home again.
+    world = load_world("paper-fig6")
+    sense = _sensing(world)
+    p = make_planner("tc", world.base, world.cell_size, world.cable_length)
+    p.start()
+    p.on_arrival((0, 0), sense((0, 0)))
+    trail = [(0, 0)]
+    for _ in range(80):
+        for c in p.next_action().path:
+            p.on_arrival(c, sense(c))
+            trail.append(c)
+    given_up = [c for c in p.open if p.grid.vbar(c) < world.cable_length][:6]
+    assert len(given_up) == 6
+    for c in given_up:  # (as the final phase does when it finds no path over the model)
+        del p.open[c]
+        p.dropped[c] = None
+    p._done = True
+    assert p.next_action() is None
+    for c in reversed(trail[:-1]):  # the trail home, not the model's way
+        p.on_arrival(c, {})
+    events = p.restart_at_base()
+    assert [e.kind for e in events] == ["restart"] and set(events[0].reopened) == set(given_up)
+    assert p.cable_length() == 0.0 and not p.dropped
+    assert all(c in p.open for c in given_up)
+    here = (0, 0)
+    for _ in range(3000):
+        act = p.next_action()
+        if act is None:
+            break
+        for c in act.path:
+            assert check_path(p.cable, here, [c], p._center, world.cable_length + 1e-9).ok
+            p.on_arrival(c, sense(c))
+            here = c
+    assert here == (0, 0) and p.cable_length() < 1e-9
+    full = run_ideal(world, "tc").report
+    assert p.grid.count(COVERED) == full["visited_cells"] and all(
+        p.grid.state(c) == COVERED for c in given_up
+    )

@@ -79,6 +79,11 @@ class EstimatedCable:
         self._refresh()
         self.cable.move_to(p)
 
+    def straighten(self, p: Point) -> None:
+        """The cable straight from S to p, whatever it wrapped before (the reel says so)."""
+        self._refresh()
+        self.cable = self._replayed([self.grid.base, p])
+
     def corners(self) -> list[Point]:
         """S and the wrap corners, in order (the robot end left off)."""
         return list(self.cable.anchors)

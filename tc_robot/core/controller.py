@@ -67,6 +67,9 @@ DROP_AGREE_M = 0.5  # the payout this close (x D) to the cable with its last wra
 DROP_EXCLUDE_M = 1.0  # ... and at least this far (x D) under each cable holding more of them
 DROP_MAX_SIGMA = 0.25  # ... only while the pose's 1σ is under this (x D)
 MAX_DROPS = 3  # wraps let go of this many times in a run; after that a disagreement retraces
+DOCK_MAX_M = 1.0  # x D: at the S cell with more payout than HOME_PAYOUT_M, dock by the reel under this
+MAX_DOCKS = 3  # docking attempts by the reel's range and bearing before giving up
+MAX_RESTARTS = 2  # times coverage starts again from S after a retrace home (see _restart_at_s)
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
 STATUS_PERIOD_S = 1.0
 GRID_PERIOD_S = 1.0
@@ -176,6 +179,9 @@ class Controller:
         self._retracing = False  # coverage abandoned: home the way the robot came
         self._retrace_bumps: dict[tuple[Cell, Cell], int] = {}  # trail steps bumped, retracing
         self._drops = 0  # times the cable model let go of wraps the reel said it does not hold
+        self._docks = 0  # docking attempts by the reel at S (see _dock_by_reel)
+        self._restarts = 0  # coverage started again from S after a retrace (see _restart_at_s)
+        self._last_bearing: float | None = None  # the reel's last bearing (calibrated), radians
         self._way_back_pending = False
         self._backoff_legs = 1
         self._backoff_since: float | None = None
@@ -632,6 +638,11 @@ class Controller:
                 len(way),
             )
             act = self._retreat_action(t)
+        if act is None and away and (out := self._dock_by_reel(t)) is not None:
+            return out
+        if act is None and not away and self._restart_at_s(t):
+            act = self.planner.next_action()
+            self._planner_events(t)
         if act is None:
             if not s.aborting and away:
                 # The planner has no move left but the robot is not home: no way back was found.
@@ -655,6 +666,102 @@ class Controller:
             points[0] = (points[0][0] + shift[0], points[0][1] + shift[1])
         self.motion.follow(points, start=start)
         return self._move_step(t)
+
+    def _dock_by_reel(self, t: float) -> list[bytes] | None:
+        """In the S cell by the estimate, with the reel still paying out more than HOME_PAYOUT_M:
+        drive to S by the reel's range and bearing. None if that cannot be done (then the robot
+        stops where it is and says so).
+
+        The estimate can end a long run a cell's fraction off with a covariance too small to let
+        the reel's payout pull it back (every reading gated out: cluttered seed 1 ended 19 cm
+        from S, the estimate 5 cm from it). With the cable straight from S, and short, the reel
+        measures where S is from the robot directly: the range along the bearing, the heading's
+        error turning it by payout x dθ (millimetres here). The pose is re-seated on that fix
+        and the robot driven to S; on arrival the check repeats, MAX_DOCKS times at most.
+        """
+        s = self.state
+        b = self._last_bearing if self.config.use_bearing else None
+        r = s.payout_m
+        if self.cell != (0, 0) or b is None or self._docks >= MAX_DOCKS or r > DOCK_MAX_M * self.D:
+            return None
+        # A cable r long holds no corner further than r from S: wraps the model still has out
+        # there (one it failed to unwind) are not real, and the cable runs straight from S.
+        wraps = self.cable.corners()[1:]
+        if any(math.dist(c, self.base) <= r for c in wraps):
+            return None
+        self._docks += 1
+        loc = self.localizer
+        x, y, th = loc.pose
+        fix = (self.base[0] - r * math.cos(th + b), self.base[1] - r * math.sin(th + b))
+        cal = self.calibration
+        var_th = float(loc.cov[2, 2])
+        var_xy = cal.sigma_payout_m**2 + r * r * (cal.sigma_bearing_rad**2 + var_th) + 1e-6
+        cov = np.diag([var_xy, var_xy, var_th])
+        loc.reset((*fix, th), cov, odometry_too=False)
+        self.cable.straighten(fix)
+        off = math.dist(fix, (x, y))
+        self._log(
+            t,
+            3,
+            f"at S by the estimate but the reel pays out {r:.3f} m: docking by its range and bearing"
+            f" (the estimate was {off:.3f} m off; attempt {self._docks} of {MAX_DOCKS}"
+            + (f"; the cable model's {len(wraps)} wrap(s) let go of)" if wraps else ")"),
+        )
+        self._emit(
+            t,
+            "/planner/event",
+            {
+                "kind": "dock",
+                "payout_m": round(r, 4),
+                "bearing_rad": round(b, 4),
+                "estimate_off_m": round(off, 4),
+                "wraps_let_go": len(wraps),
+                "attempt": self._docks,
+            },
+        )
+        self.action = None
+        self._path_cells = []
+        s.phase = "moving"
+        self.motion.follow([self.base], start=fix)
+        return self._move_step(t)
+
+    def _restart_at_s(self, t: float) -> bool:
+        """Home by the robot's own trail with the cable in, after coverage was given up over a
+        cable model that the reel (or the planner's search for a way home) found out of step with
+        the real cable: start coverage again from S. At S with the cable in, the model is right
+        again (straight from S), and the floor known so far is kept: only what was left is
+        driven. Not after the other aborts (battery, time, stuck: their cause has not gone away),
+        and MAX_RESTARTS times at most (a model that goes wrong the same way again retraces
+        again). Before, the run ended there: cluttered seed 1 stopped at 94 % with cells near S
+        given up for want of a path over the tangled model."""
+        s = self.state
+        fn: Callable[[], list] | None = getattr(self.planner, "restart_at_base", None)
+        if (
+            fn is None
+            or not self._retracing
+            or self._restarts >= MAX_RESTARTS
+            or self.cell != (0, 0)
+            or s.payout_m > HOME_PAYOUT_M
+        ):
+            return False
+        self._restarts += 1
+        why = s.aborting
+        x, y, _ = self.localizer.pose
+        if all(math.dist(c, self.base) > s.payout_m for c in self.cable.corners()[1:]):
+            self.cable.straighten((x, y))  # (as in _dock_by_reel: such wraps cannot be held)
+        fn()
+        self._retracing = False
+        self._retrace_bumps = {}
+        self.trail = Trail((0, 0))
+        s.aborting = ""
+        self._bumps_here = self._stalls_here = 0
+        self._log(
+            t,
+            3,
+            f"home by the trail with the cable in ({why}): starting coverage again from S"
+            f" ({self._restarts} of {MAX_RESTARTS})",
+        )
+        return True
 
     def _set_cell(self, c: Cell) -> None:
         self.cell = c
@@ -1146,6 +1253,7 @@ class Controller:
                 2 * math.pi * r.bearing_ticks / self.profile.tether.bearing_ticks_per_rev
                 + cal.bearing_offset_rad
             )
+        self._last_bearing = bearing
         self._emit(
             t,
             "/tether/reading",

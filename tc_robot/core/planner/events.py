@@ -146,6 +146,15 @@ class Done(_EventBase):
     kind: str = field(default="done", init=False)
 
 
+@dataclass(frozen=True, slots=True)
+class Restart(_EventBase):
+    """Back at S with the real cable in, after coverage was given up over a cable model out of
+    step with it: the model starts again from S and the given-up cells are open again."""
+
+    reopened: tuple[Cell, ...]
+    kind: str = field(default="restart", init=False)
+
+
 Event = _EventBase
 
 EVENT_KINDS = (
@@ -160,4 +169,5 @@ EVENT_KINDS = (
     "reachable_again",
     "blocked",
     "done",
+    "restart",
 )

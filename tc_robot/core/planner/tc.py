@@ -1085,6 +1085,32 @@ class TCPlanner:
         self.plan = list(path)
         return Action("retreat", path, path[-1])
 
+    def restart_at_base(self) -> list:
+        """The robot is at S and the daemon's reel says the real cable is in, after the daemon gave
+        up coverage because this model was out of step with the real cable (it found no way home,
+        or the reel disagreed with it) and drove the robot's own trail home. The model starts again
+        straight from S, as at the start, and the cells given up for want of a path over it are
+        opened again; what is known of the floor is kept. Cells beyond the cable's reach stay in U.
+        """
+        mark = len(self.events)
+        self.cell = (0, 0)
+        self.plan, self.commit, self._then, self._stop = [], None, None, None
+        self.pos = self._center((0, 0))
+        self.cable = self._cable_over_known()
+        self._cable_dirty = False
+        back = [c for c in self.dropped if self.grid.state(c) == FREE]
+        self.dropped.clear()
+        self.deferred.clear()
+        self._home_tried.clear()
+        if back:
+            cid = self._new_corridor()
+            self.stack.append(cid)
+            for c in back:
+                self._open_cell(c, cid)
+        self._done = False
+        self._emit(ev.Restart(tuple(back)))
+        return self.events[mark:]
+
     def retreat_action(self) -> Action | None:
         """Abandon coverage (the daemon's low battery or stuck abort): home along the cable."""
         if self.cell == (0, 0) and self.cable_length() < 1e-6:
