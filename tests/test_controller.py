@@ -792,3 +792,33 @@ def test_other_aborts_end_at_s_without_starting_again(aborting):
     ctl = _retraced_home_with_a_cell_given_up(aborting)
     ctl._next_action(1.0)
     assert ctl.state.phase == "done" and ctl.state.reason == "aborted: " + aborting
+
+
+def test_a_planner_cable_shorter_than_the_reel_takes_the_estimates_way_round_before_deciding():
+    # The real cable (and the estimate's, which the reel agrees with) went over the cell east of
+    # S and down to (2, -2); the planner's model runs straight from S, 0.2 m shorter: planned
+    # over it, moves can pay out past L (random polygon world 9: held at L, then stopped).
+    ctl = make_controller()
+    D, (bx, by) = ctl.D, ctl.base
+    pl, g = ctl.planner, ctl.planner.grid
+    pl.start()
+    for i in range(-1, 4):
+        for j in range(-3, 3):
+            g.set_state((i, j), OBSTACLE if (i, j) == (1, 0) else COVERED)
+    for i, j in [(0, 1), (2, 1), (2, -2)]:
+        ctl.cable.move_to((bx + i * D, by + j * D))
+    end = (bx + 2 * D, by - 2 * D)
+    pl.cell, pl.pos = (2, -2), end
+    pl.cable = pl._cable_over_known()
+    pl.cable.move_to(end)
+    ctl._set_cell((2, -2))
+    ctl.localizer.reset((*end, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl.state.payout_m = ctl.cable.length()
+    assert ctl.state.payout_m - pl.cable_length() > 0.5 * D
+    ctl.state.phase = "sensing"
+    ctl._next_action(0.0)
+    ev = [r[2] for r in ctl._records if r[0] == "/planner/event" and r[2]["kind"] == "cable_adopted"]
+    assert len(ev) == 1 and pl.cable_length() >= ctl.state.payout_m - 1e-6
+    # In step again: nothing more is done.
+    ctl._next_action(1.0)
+    assert len([r for r in ctl._records if r[0] == "/planner/event" and r[2]["kind"] == "cable_adopted"]) == 1

@@ -441,3 +441,23 @@ def test_restart_at_base_covers_the_given_up_cells_with_a_model_straight_from_s(
     assert p.grid.count(COVERED) == full["visited_cells"] and all(
         p.grid.state(c) == COVERED for c in given_up
     )
+
+
+def test_a_cable_model_shorter_than_the_real_cable_takes_the_real_way_round_never_a_shorter():
+    # The model's cable has gone under the block (as a replay over a newly blocked cell can make
+    # it), the real one over it: 0.25 m shorter than the real one, moves planned over it could pay
+    # out past L. Given the real cable's points, it takes their way round; a cable shorter than
+    # the model is refused.
+    real = _wound_round_a_block()
+    p = _wound_round_a_block()
+    points = real.cable_points()
+    wrong = p._cable_over_known()
+    for q in [(-4.5, -2.5), p.pos]:  # under the block
+        wrong.move_to(q)
+    p.cable = wrong
+    assert p.cable_length() < real.cable_length() - 0.2
+    assert p.adopt_cable(points)
+    assert p.cable_length() == pytest.approx(real.cable_length())
+    assert p.cable_points() == points
+    assert not p.adopt_cable([points[0], points[-1]])  # straight: shorter, refused
+    assert p.cable_points() == points

@@ -70,6 +70,7 @@ MAX_DROPS = 3  # wraps let go of this many times in a run; after that a disagree
 DOCK_MAX_M = 1.0  # x D: at the S cell with more payout than HOME_PAYOUT_M, dock by the reel under this
 MAX_DOCKS = 3  # docking attempts by the reel's range and bearing before giving up
 MAX_RESTARTS = 2  # times coverage starts again from S after a retrace home (see _restart_at_s)
+PLANNER_SHORT = 0.25  # x D: the planner's cable this much shorter than the reel's is out of step
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
 STATUS_PERIOD_S = 1.0
 GRID_PERIOD_S = 1.0
@@ -625,6 +626,7 @@ class Controller:
         if s.aborting:
             act = self._retreat_action(t)
         else:
+            self._check_planner_cable(t)
             act = self.planner.next_action()
         self._planner_events(t)
         away = self.cell != (0, 0) or s.payout_m > HOME_PAYOUT_M
@@ -1421,6 +1423,39 @@ class Controller:
             },
         )
         return True
+
+    def _check_planner_cable(self, t: float) -> None:
+        """Before a decision: the planner's cable model must not be shorter than the real cable
+        (the reel's payout), else its moves can pay out past L. Where it is shorter by more than
+        PLANNER_SHORT D (beyond the way from the robot to the model's end, the cell's centre), it
+        takes the localizer's cable, which the reel agrees with, round the obstacles."""
+        adopt = getattr(self.planner, "adopt_cable", None)
+        ends = getattr(self.planner, "cable_points", lambda: [])()
+        if adopt is None or not ends:
+            return
+        x, y, _ = self.localizer.pose
+        model = self.planner.cable_length() + math.dist((x, y), ends[-1])
+        short = self.state.payout_m - model
+        if short <= PLANNER_SHORT * self.D:
+            return
+        if adopt(self.cable.points()):
+            self._log(
+                t,
+                3,
+                f"the planner's cable model is {short:.2f} m shorter than the reel's payout"
+                f" ({self.state.payout_m:.2f} m): it takes the estimate's way round the obstacles"
+                f" ({self.planner.cable_length():.2f} m)",
+            )
+            self._emit(
+                t,
+                "/planner/event",
+                {
+                    "kind": "cable_adopted",
+                    "payout_m": round(self.state.payout_m, 4),
+                    "short_m": round(short, 4),
+                    "model_m": round(self.planner.cable_length(), 4),
+                },
+            )
 
     def _planner_let_go(self, payout: float) -> int:
         """Let the planner's cable model go of its last wraps while it stays no shorter than the real

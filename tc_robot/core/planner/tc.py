@@ -1085,6 +1085,26 @@ class TCPlanner:
         self.plan = list(path)
         return Action("retreat", path, path[-1])
 
+    def adopt_cable(self, points: list[Point]) -> bool:
+        """Take the way round the obstacles of `points` (S, wrap corners, robot: a cable the
+        daemon's reel agrees with) when this model is shorter than that cable: replayed over
+        this model's obstacles, its end brought back to the robot's place in this model. A model
+        shorter than the real cable lets moves pay out past L. It gets that way when a cell is
+        found blocked after the cable has passed over it: the replay of the old cable's points
+        over the new obstacle set (`_rebuild_cable`) can then take the other side of the obstacle
+        (random polygon world 9: 7.93 m by this model, 8.46 m out, the robot held at L). Returns
+        whether the model was replaced (only ever by a longer one)."""
+        cab = self._cable_over_known()
+        for p in points[1:]:
+            cab.move_to(p)
+        cab.move_to(self.pos)
+        if cab.length() <= self.cable_length() + 1e-9:
+            return False
+        self.cable = cab
+        self._cable_dirty = False
+        self.plan = []
+        return True
+
     def restart_at_base(self) -> list:
         """The robot is at S and the daemon's reel says the real cable is in, after the daemon gave
         up coverage because this model was out of step with the real cable (it found no way home,
