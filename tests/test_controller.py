@@ -37,6 +37,15 @@ def make_controller(**cfg) -> Controller:
     return Controller(PROFILE, CAL, dataclasses.replace(RunConfig(), **cfg))
 
 
+def covered_but(ctl: Controller, cols: range, rows: range, blocked) -> None:
+    """The planner started and its grid known: every cell of cols x rows covered but those for
+    which blocked(cell) is true, which are obstacles."""
+    ctl.planner.start()
+    for i in cols:
+        for j in rows:
+            ctl.planner.grid.set_state((i, j), OBSTACLE if blocked((i, j)) else COVERED)
+
+
 def frame(mode: int = MODE_SAFE, bumps: int = 0, cliff: int = 0, left: int = 0, right: int = 0) -> bytes:
     values = {i: 0 for i in P.expand(PROFILE.stream_packets)}
     values.update({7: bumps, 9: cliff, 35: mode, 43: left, 44: right, 25: 2000, 26: 2600})
@@ -548,11 +557,8 @@ def test_a_payout_well_under_a_phantom_wrap_lets_go_of_it_in_the_estimate_and_th
     # the two corners (before: the payout was rejected until the run stopped, lost).
     ctl = make_controller()
     D, (bx, by) = ctl.D, ctl.base
-    pl, g = ctl.planner, ctl.planner.grid
-    pl.start()
-    for i in range(-1, 4):
-        for j in range(-3, 5):
-            g.set_state((i, j), OBSTACLE if i == 1 and -2 <= j <= 2 else COVERED)
+    pl = ctl.planner
+    covered_but(ctl, range(-1, 4), range(-3, 5), lambda c: c[0] == 1 and -2 <= c[1] <= 2)
     pl._rebuild_cable()
     route = [(0, 3), (2, 3), (2, -2)]
     for i, j in route:
@@ -686,11 +692,7 @@ def _home_but_off(
     through `wraps` (cell offsets from S) first. The reel reports the real cable once."""
     ctl = make_controller()
     D, (bx, by) = ctl.D, ctl.base
-    g = ctl.planner.grid
-    ctl.planner.start()
-    for i in range(-2, 5):
-        for j in range(-2, 5):
-            g.set_state((i, j), OBSTACLE if (i, j) == obstacle else COVERED)
+    covered_but(ctl, range(-2, 5), range(-2, 5), lambda c: c == obstacle)
     for i, j in wraps:
         ctl.cable.move_to((bx + i * D, by + j * D))
     ctl.planner.next_action = lambda: None
@@ -800,11 +802,8 @@ def test_a_planner_cable_shorter_than_the_reel_takes_the_estimates_way_round_bef
     # over it, moves can pay out past L (random polygon world 9: held at L, then stopped).
     ctl = make_controller()
     D, (bx, by) = ctl.D, ctl.base
-    pl, g = ctl.planner, ctl.planner.grid
-    pl.start()
-    for i in range(-1, 4):
-        for j in range(-3, 3):
-            g.set_state((i, j), OBSTACLE if (i, j) == (1, 0) else COVERED)
+    pl = ctl.planner
+    covered_but(ctl, range(-1, 4), range(-3, 3), lambda c: c == (1, 0))
     for i, j in [(0, 1), (2, 1), (2, -2)]:
         ctl.cable.move_to((bx + i * D, by + j * D))
     end = (bx + 2 * D, by - 2 * D)
@@ -816,6 +815,10 @@ def test_a_planner_cable_shorter_than_the_reel_takes_the_estimates_way_round_bef
     ctl.state.payout_m = ctl.cable.length()
     assert ctl.state.payout_m - pl.cable_length() > 0.5 * D
     ctl.state.phase = "sensing"
+    ctl.state.last_tether_t = -5.0  # a reading from before the reel went quiet: not used
+    ctl._next_action(0.0)
+    assert pl.cable_length() < ctl.state.payout_m - 0.5 * D
+    ctl.state.phase, ctl.state.last_tether_t = "sensing", -0.1
     ctl._next_action(0.0)
     ev = [r[2] for r in ctl._records if r[0] == "/planner/event" and r[2]["kind"] == "cable_adopted"]
     assert len(ev) == 1 and pl.cable_length() >= ctl.state.payout_m - 1e-6

@@ -71,6 +71,7 @@ DOCK_MAX_M = 1.0  # x D: at the S cell with more payout than HOME_PAYOUT_M, dock
 MAX_DOCKS = 3  # docking attempts by the reel's range and bearing before giving up
 MAX_RESTARTS = 2  # times coverage starts again from S after a retrace home (see _restart_at_s)
 PLANNER_SHORT = 0.25  # x D: the planner's cable this much shorter than the reel's is out of step
+REEL_FRESH_S = 1.0  # a reel reading older than this is not compared with the planner's model
 BACKOFF_TIMEOUT_S = 6.0  # a back-off that has not finished by then is given up
 STATUS_PERIOD_S = 1.0
 GRID_PERIOD_S = 1.0
@@ -1431,8 +1432,9 @@ class Controller:
         takes the localizer's cable, which the reel agrees with, round the obstacles."""
         adopt = getattr(self.planner, "adopt_cable", None)
         ends = getattr(self.planner, "cable_points", lambda: [])()
-        if adopt is None or not ends:
-            return
+        last = self.state.last_tether_t
+        if adopt is None or not ends or last is None or t - last > REEL_FRESH_S:
+            return  # (a payout from before the reel went quiet says nothing about the cable now)
         x, y, _ = self.localizer.pose
         model = self.planner.cable_length() + math.dist((x, y), ends[-1])
         short = self.state.payout_m - model
