@@ -71,3 +71,17 @@ def test_bench_coverage_on_a_directory(tmp_path, capsys):
     summary = json.loads(lines[-1])
     assert summary["worlds"] == 1 and summary["tc_min_coverage"] == 1.0
     assert {"tc_mean_ratio", "tc_max_ratio", "offline_mean_ratio", "greedy_mean_ratio"} <= summary.keys()
+
+
+def test_bench_coverage_on_random_worlds_compares_tc_with_greedy(capsys):
+    from tc_robot.emulator.ideal import run_ideal
+    from tc_robot.world.random_worlds import random_world
+
+    assert main(["bench", "coverage", "--only-dir", "--random", "3", "--random-seed", "7"]) == 0
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert lines[-2].startswith("random worlds (3, seeds 7-9, kinds cycle)")
+    summary = json.loads(lines[-1])
+    worlds = [random_world(7, "room"), random_world(8, "boxes"), random_world(9, "polygons")]
+    tc = sum(run_ideal(w, "tc").report["ratio"] for w in worlds) / 3
+    assert summary["random_worlds"] == 3 and summary["random_tc_failures"] == 0
+    assert summary["random_tc_mean_ratio"] == round(tc, 4)
