@@ -79,6 +79,13 @@ class EstimatedCable:
         self._refresh()
         self.cable.move_to(p)
 
+    def could_hold_within(self, reach: float) -> bool:
+        """Whether a cable `reach` long could hold one of the model's wrap corners: one lies
+        within reach of S. If none does, a reel reading that short says the real cable runs
+        straight from S, whatever the model still wraps (see straighten)."""
+        base = self.grid.base
+        return any(math.dist(c, base) <= reach for c in self.cable.anchors[1:])
+
     def straighten(self, p: Point) -> None:
         """The cable straight from S to p, whatever it wrapped before (the reel says so)."""
         self._refresh()

@@ -687,11 +687,10 @@ class Controller:
         r = s.payout_m
         if self.cell != (0, 0) or b is None or self._docks >= MAX_DOCKS or r > DOCK_MAX_M * self.D:
             return None
-        # A cable r long holds no corner further than r from S: wraps the model still has out
-        # there (one it failed to unwind) are not real, and the cable runs straight from S.
-        wraps = self.cable.corners()[1:]
-        if any(math.dist(c, self.base) <= r for c in wraps):
+        # Wraps the model still has further out (one it failed to unwind) are not real.
+        if self.cable.could_hold_within(r):
             return None
+        wraps = len(self.cable.corners()) - 1
         self._docks += 1
         loc = self.localizer
         x, y, th = loc.pose
@@ -708,7 +707,7 @@ class Controller:
             3,
             f"at S by the estimate but the reel pays out {r:.3f} m: docking by its range and bearing"
             f" (the estimate was {off:.3f} m off; attempt {self._docks} of {MAX_DOCKS}"
-            + (f"; the cable model's {len(wraps)} wrap(s) let go of)" if wraps else ")"),
+            + (f"; the cable model's {wraps} wrap(s) let go of)" if wraps else ")"),
         )
         self._emit(
             t,
@@ -718,7 +717,7 @@ class Controller:
                 "payout_m": round(r, 4),
                 "bearing_rad": round(b, 4),
                 "estimate_off_m": round(off, 4),
-                "wraps_let_go": len(wraps),
+                "wraps_let_go": wraps,
                 "attempt": self._docks,
             },
         )
@@ -749,9 +748,9 @@ class Controller:
             return False
         self._restarts += 1
         why = s.aborting
-        x, y, _ = self.localizer.pose
-        if all(math.dist(c, self.base) > s.payout_m for c in self.cable.corners()[1:]):
-            self.cable.straighten((x, y))  # (as in _dock_by_reel: such wraps cannot be held)
+        if not self.cable.could_hold_within(s.payout_m):
+            x, y, _ = self.localizer.pose
+            self.cable.straighten((x, y))
         fn()
         self._retracing = False
         self._retrace_bumps = {}

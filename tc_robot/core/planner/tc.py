@@ -36,6 +36,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections import deque
+from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -404,22 +405,21 @@ class TCPlanner:
         """The cable model over every cell not known free, with the old cable's homotopy: replay its
         points (they lie in the old known free space, which only grows)."""
         old = self.cable_points()
-        cab = self._cable_over_known()
-        for p in old[1:]:
-            cab.move_to(p)
-        if not old:
-            cab.move_to(self._center(self.cell))
-        self.cable = cab
+        self.cable = self._cable_over_known(old[1:] if old else [self._center(self.cell)])
         self._cable_dirty = False
 
-    def _cable_over_known(self) -> Cable:
-        """A cable at S over every cell of the known window not known to be free."""
+    def _cable_over_known(self, through: Sequence[Point] = ()) -> Cable:
+        """A cable at S over every cell of the known window not known to be free, its robot end
+        then moved through `through` in order (a replay: it keeps that way round the obstacles)."""
         from tc_robot.core.cable import Cable
 
         lo, cols, rows = self.grid.window(pad=1)
         st = self.grid.states_in(lo, cols, rows)
         blocked = ~((st == FREE) | (st == COVERED))
-        return Cable.from_cells(self.grid.base, blocked, self.grid.window_origin(lo), self.D)
+        cab = Cable.from_cells(self.grid.base, blocked, self.grid.window_origin(lo), self.D)
+        for p in through:
+            cab.move_to(p)
+        return cab
 
     def let_go_of_wraps(self, min_length: float) -> int:
         """Drop the cable model's last wrap corners while it stays at least `min_length` long: the
@@ -436,9 +436,7 @@ class TCPlanner:
             k += 1
         if k == 0:
             return 0
-        new = self._cable_over_known()
-        for p in [*a[1 : len(a) - k], end]:
-            new.move_to(p)
+        new = self._cable_over_known([*a[1 : len(a) - k], end])
         if len(new.anchors) != len(a) - k or new.length() < min_length - 1e-9:
             return 0
         self.cable = new
@@ -721,10 +719,7 @@ class TCPlanner:
             )
             act = self._direct_travel([c for s, _, c in others if s < math.inf])
             if act is not None:
-                cid = self.label[act.target]
-                self.stack.remove(cid)
-                self.stack.append(cid)
-                self._ncomp[cid] = len(self._components(cid))
+                self._to_top(self.label[act.target])
         if act is not None:
             return act
         for c in cands:
@@ -791,11 +786,8 @@ class TCPlanner:
             retreat = tuple(path[:k])
             chk = self._check(retreat + travel)
             if chk.ok and self._good_class(c, chk.final_length):
-                cid = self.label[c]
-                if cid != top:
-                    self.stack.remove(cid)
-                    self.stack.append(cid)
-                    self._ncomp[cid] = len(self._components(cid))
+                if self.label[c] != top:
+                    self._to_top(self.label[c])
                 self.commit = c
                 self._then = (c, cells[k], travel)
                 return self._retreat(retreat, "saddle_line")
@@ -806,22 +798,27 @@ class TCPlanner:
         then, self._then = self._then, None
         if then is None or then[0] != self.commit or then[1] != self.cell:
             return None
-        c, _, travel = then
-        chk = self._check(travel)
-        if chk.ok and self._good_class(c, chk.final_length):
-            return self._travel(c, travel, chk)
-        return None
+        return self._travel_if_good(then[0], then[2])
+
+    def _to_top(self, cid: int) -> None:
+        """Sub-list cid, stacked, becomes the current one."""
+        self.stack.remove(cid)
+        self.stack.append(cid)
+        self._ncomp[cid] = len(self._components(cid))
+
+    def _travel_if_good(self, c: Cell, path: tuple[Cell, ...]) -> Action | None:
+        """Travel to c along path if it passes the cable check and arrives in the good class."""
+        chk = self._check(path)
+        return self._travel(c, path, chk) if chk.ok and self._good_class(c, chk.final_length) else None
 
     def _direct_travel(self, cands: list[Cell]) -> Action | None:
         """Travel to the first of the first few candidates whose fewest-steps path passes the
         cable check and arrives in the good class (no retreat needed), else None."""
         for c in cands[:DIRECT_TRIES]:
             path = self._direct_path(c)
-            if path is None:
-                continue
-            chk = self._check(path)
-            if chk.ok and self._good_class(c, chk.final_length):
-                return self._travel(c, path, chk)
+            act = None if path is None else self._travel_if_good(c, path)
+            if act is not None:
+                return act
         return None
 
     def _direct_path(self, c: Cell, start: Cell | None = None) -> tuple[Cell, ...] | None:
@@ -1094,10 +1091,7 @@ class TCPlanner:
         over the new obstacle set (`_rebuild_cable`) can then take the other side of the obstacle
         (random polygon world 9: 7.93 m by this model, 8.46 m out, the robot held at L). Returns
         whether the model was replaced (only ever by a longer one)."""
-        cab = self._cable_over_known()
-        for p in points[1:]:
-            cab.move_to(p)
-        cab.move_to(self.pos)
+        cab = self._cable_over_known([*points[1:], self.pos])
         if cab.length() <= self.cable_length() + 1e-9:
             return False
         self.cable = cab
