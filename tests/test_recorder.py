@@ -131,9 +131,14 @@ def test_fast_writer_writes_the_same_file_as_mcap_writer():
         rnd = random.Random(3)
         for i in range(3000):
             t = rnd.randint(0, 10**12)  # out of order too: the start/end times must match
-            w.add_message(chs[i % 3], t, rnd.randbytes(rnd.randint(0, 300)), t)
+            w.add_message(chs[i % len(chs)], t, rnd.randbytes(rnd.randint(0, 300)), t)
             if i % 701 == 0:
                 w.flush()
+            if i == 1500:  # a channel (and a schema) registered mid-chunk, after queued messages
+                sid2 = w.register_schema("s2", SchemaEncoding.JSONSchema, b"{}")
+                chs.append(w.register_channel("/late", MessageEncoding.JSON, sid2))
+            if i == 2100:
+                w.add_metadata("m", {"k": "v"})
         w.finish()
         return f.getvalue()
 

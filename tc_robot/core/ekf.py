@@ -230,6 +230,7 @@ class Localizer:
         # left it.
         self._corners: list[Point] = []
         self._corner_learnt: dict[Point, tuple[np.ndarray, np.ndarray]] = {}
+        self._blanks: dict[int, tuple[np.ndarray, np.ndarray]] = {}
 
     # --- prediction ---------------------------------------------------------------------------
     def on_odometry(self, frame_values: Mapping[int, int], t: float) -> None:
@@ -254,19 +255,27 @@ class Localizer:
         s, beta, delta = x[BIAS].tolist()
         moved, F_top, Q_pose = om.predict_terms_biased(pose, (s, beta, delta), inc, self.params)
         n = len(x)
-        F = np.eye(n)
+        eye, zeros = self._blank(n)
+        F = eye.copy()
         F[POSE, :N_STATE] = F_top  # ∂pose'/∂(pose, biases); the rest stays put
-        Q = np.zeros((n, n))
+        Q = zeros.copy()
         Q[POSE, POSE] = Q_pose
         if self._k_bias > 0.0:
             # Per metre of wheel travel: turning in place wears the biases in as much as driving.
             travel = abs(inc.ds) + 0.5 * self.params.wheel_base_m * abs(inc.dtheta)
-            Q[BIAS, BIAS] = np.eye(om.N_BIAS) * (self._k_bias * travel)
+            Q[BIAS, BIAS] = eye[BIAS, BIAS] * (self._k_bias * travel)
         if n > N_STATE:  # the corners do not move with the robot
-            Q[CORNERS, CORNERS] = np.eye(n - N_STATE) * (CORNER_WALK_M2_PER_M * abs(inc.ds))
+            Q[CORNERS, CORNERS] = eye[CORNERS, CORNERS] * (CORNER_WALK_M2_PER_M * abs(inc.ds))
         x_new = x.copy()
         x_new[POSE] = moved
         self._ekf.predict(x_new, F, Q)
+
+    def _blank(self, n: int) -> tuple[np.ndarray, np.ndarray]:
+        # I and 0 of the state's size, made once per size: np.eye every frame was a tenth of predict.
+        b = self._blanks.get(n)
+        if b is None:
+            b = self._blanks[n] = (np.eye(n), np.zeros((n, n)))
+        return b
 
     # --- wrap corners -------------------------------------------------------------------------
     def track_corners(

@@ -212,13 +212,17 @@ class _MessageIndex(MessageIndex):
 
 
 class _Writer(Writer):
-    """mcap's Writer with a leaner add_message: the same bytes in about a third of the time.
+    """mcap's Writer with a leaner add_message: the same bytes in a fraction of the time.
 
     mcap's generic path (a Message dataclass, six small writes and a seek back per record) was a
-    fifth of a simulated run's time. This one packs the record header in one call and keeps the
-    same statistics, chunk times and message index. It uses the Writer's private state, so it
-    falls back to the stock add_message if that state is not there (another mcap version);
-    tests/test_recorder.py checks that both write the same file.
+    fifth of a simulated run's time. This one only queues the message; the queue is written into
+    the chunk in one pass (headers packed, one write, statistics and message index kept as mcap
+    keeps them) when the chunk would be full (at the message where mcap would finish it), and
+    before anything else touches the chunk (a schema, a channel, flush, finish). The queue lives
+    in memory exactly as long as mcap's own chunk buffer would, so nothing changes for crash
+    safety. It uses the Writer's private state, so it falls back to the stock add_message if that
+    state is not there (another mcap version); tests/test_recorder.py checks both write the same
+    file.
     """
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
@@ -227,6 +231,8 @@ class _Writer(Writer):
         self._chunk = getattr(self, "_Writer__chunk_builder", None)
         self._chunk_size = getattr(self, "_Writer__chunk_size", None)
         self._finish_chunk = getattr(self, "_Writer__finalize_chunk", None)
+        self._queue: list[tuple[int, int, bytes, int, int]] = []
+        self._queue_end = 0  # the chunk's size with the queue written
         private = (self._stats, self._chunk, self._chunk_size, self._finish_chunk)
         chunk_state = ("record_writer", "message_indices", "num_messages", "message_start_time")
         if None in private or not all(hasattr(self._chunk, a) for a in chunk_state):
@@ -234,34 +240,67 @@ class _Writer(Writer):
 
     def add_message(
         self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0
-    ) -> None:
+    ) -> bool:
+        """True when the message finished a chunk (the file grew); mcap's own returns None."""
+        q = self._queue
+        if not q:
+            self._queue_end = self._chunk.record_writer.count
+        q.append((channel_id, log_time, data, publish_time, sequence))
+        self._queue_end += _MESSAGE_HEAD.size + len(data)
+        if self._queue_end > self._chunk_size:  # what mcap's __maybe_finalize_chunk tests
+            self._write_queue()
+            self._finish_chunk()
+            return True
+        return False
+
+    def _write_queue(self) -> None:
+        q = self._queue
+        if not q:
+            return
+        self._queue = []
         st, cb = self._stats, self._chunk
-        if st.message_count == 0 or log_time < st.message_start_time:
-            st.message_start_time = log_time
-        if log_time > st.message_end_time:
-            st.message_end_time = log_time
-        st.channel_message_counts[channel_id] += 1
-        st.message_count += 1
-        if cb.num_messages == 0 or log_time < cb.message_start_time:
-            cb.message_start_time = log_time
-        if log_time > cb.message_end_time:
-            cb.message_end_time = log_time
-        index = cb.message_indices.get(channel_id)
-        if index is None:
-            index = cb.message_indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
+        lo = min(m[1] for m in q)
+        hi = max(m[1] for m in q)
+        if st.message_count == 0 or lo < st.message_start_time:
+            st.message_start_time = lo
+        st.message_end_time = max(st.message_end_time, hi)
+        st.message_count += len(q)
+        if cb.num_messages == 0 or lo < cb.message_start_time:
+            cb.message_start_time = lo
+        cb.message_end_time = max(cb.message_end_time, hi)
+        cb.num_messages += len(q)
+        counts, indices = st.channel_message_counts, cb.message_indices
         rw = cb.record_writer
         offset = rw.count
-        index.records.append((log_time, offset))
-        cb.num_messages += 1
-        record = (
-            _MESSAGE_HEAD.pack(
-                Opcode.MESSAGE, _MESSAGE_HEAD_BODY + len(data), channel_id, sequence, log_time, publish_time
-            )
-            + data
-        )
-        rw.write(record)
-        if offset + len(record) > self._chunk_size:  # what mcap's __maybe_finalize_chunk tests
-            self._finish_chunk()
+        pack, head, body, opcode = _MESSAGE_HEAD.pack, _MESSAGE_HEAD.size, _MESSAGE_HEAD_BODY, Opcode.MESSAGE
+        parts = []
+        for channel_id, log_time, data, publish_time, sequence in q:
+            counts[channel_id] += 1
+            index = indices.get(channel_id)
+            if index is None:
+                index = indices[channel_id] = _MessageIndex(channel_id=channel_id, records=[])
+            index.records.append((log_time, offset))
+            parts.append(pack(opcode, body + len(data), channel_id, sequence, log_time, publish_time))
+            parts.append(data)
+            offset += head + len(data)
+        rw.write(b"".join(parts))
+
+    # Everything else that writes into the chunk or ends it takes the queue first.
+    def register_schema(self, *args: Any, **kwargs: Any) -> int:
+        self._write_queue()
+        return super().register_schema(*args, **kwargs)
+
+    def register_channel(self, *args: Any, **kwargs: Any) -> int:
+        self._write_queue()
+        return super().register_channel(*args, **kwargs)
+
+    def flush(self) -> None:
+        self._write_queue()
+        super().flush()
+
+    def finish(self) -> None:
+        self._write_queue()
+        super().finish()
 
 
 # ---------------------------------------------------------------------------------------------
@@ -438,12 +477,15 @@ class FlightRecorder:
             if ch is None:
                 ch = self._register(topic)
             ns = int(t * 1e9) if t > 0 else 0  # MCAP times are unsigned
-            w.add_message(ch, ns, data, ns)
+            # The file grows only when a chunk is finished or flushed: only then can it need
+            # rotating (tell() on every message was a few per cent of a simulated run).
+            grew = w.add_message(ch, ns, data, ns) is not False
             self.stats.messages += 1
             now = time.monotonic()
             if now - self._last_flush >= self.flush_interval_s:
                 self._flush_now(now)
-            if self._file is not None and self._file.tell() >= self.rotate_bytes:
+                grew = True
+            if grew and self._file is not None and self._file.tell() >= self.rotate_bytes:
                 self._rotate()
         except Exception as e:
             self._drop(f"cannot write {topic}", e)
