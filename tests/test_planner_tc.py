@@ -201,6 +201,36 @@ def test_no_trip_home_and_out_for_a_cell_next_door(seed, kind):
     assert _out_and_back(run.events) == []
 
 
+def test_no_long_travel_past_a_stacked_corridors_cell_next_door(monkeypatch):
+    # The current sub-list's near cells want the cable the other way round an obstacle, and its
+    # first cell reached directly is far; a stacked corridor's cell next door is reached directly:
+    # that one comes first. Only-when-none-is-direct went 14 steps round the box from the split
+    # cell (-5, 7) of random world 5118, and the corridor above it, entered later from the other
+    # side, then cost a trip to S and out (l/nD 1.64, now 1.30).
+    from tc_robot.core.planner.tc import TCPlanner
+
+    passed = []
+    travel = TCPlanner._travel
+
+    def spy(self, c, path, chk):
+        if len(path) > 1 and self.commit is None and not self._saddle_pending and len(self.stack) > 1:
+            for d in NEIGHBOURS:
+                q = (self.cell[0] + d[0], self.cell[1] + d[1])
+                lab = self.label.get(q)
+                stacked = lab in self.stack and lab != self.label.get(c)
+                if q not in self.open or q in self.deferred or not stacked:
+                    continue
+                step = self._check((q,))
+                if self._edge_ok(self.cell, q) and step.ok and self._good_class(q, step.final_length):
+                    passed.append((self.cell, q, c, len(path)))
+        return travel(self, c, path, chk)
+
+    monkeypatch.setattr(TCPlanner, "_travel", spy)
+    rep = run_ideal(random_world(5118), "tc").report
+    assert rep["coverage"] == 1.0 and rep["returned_to_base"] and rep["cable_crossings"] == 0
+    assert passed == []
+
+
 def test_only_the_new_saddle_line_is_a_boundary_until_its_retreat(monkeypatch):
     # When the loop round B2 closes, B2's saddle line bars travel until the robot has retreated
     # across it; B1's line, retreated across long ago, does not (going round it cost 31 steps

@@ -20,8 +20,8 @@ Split cells: covering a cell that breaks the current corridor's frontier (its op
 cells, 8-connected) into more pieces; the nearest piece is continued, the others stacked. Pieces
 that touch again merge. Next sub-list: the one whose nearest open cell is nearest (the current one
 on ties; see `_current_corridor`). Next cell: that sub-list's cell nearest by travel, the lowest V̄
-of those as near (see `_candidates`); if every near one wants a retreat first and no new saddle
-line is pending, a stacked sub-list's cell reached directly (see `_plan_to`).
+of those as near (see `_candidates`); if the near ones want a retreat first and no new saddle line
+is pending, a stacked sub-list's cell reached directly in fewer steps (see `_plan_to`).
 
 Every move is checked against the planner's own cable model: a Cable over every cell not known to be
 free (unknown cells count as blocked, so the model only lies in known free space and the true cable,
@@ -697,31 +697,37 @@ class TCPlanner:
     def _plan_to(
         self, fixed: Cell | None, cands: list[Cell], dist: dict[Cell, int] | None = None
     ) -> Action | None:
-        """An action towards the first candidate with a good direct path, else the best candidate
-        by any route (retreating along the cable first if needed); defers candidates with none.
-        dist: steps from the robot through covered cells, if the caller has them."""
-        act = self._direct_travel(cands)
-        if act is None and fixed is None and not self._saddle_pending and len(self.stack) > 1:
-            # Every near cell of this sub-list wants a retreat first (the cable went round an
-            # obstacle the other way: it would arrive too long). A stacked sub-list's cell that is
-            # reached directly costs only its travel, where the retreat and the way back cost
-            # both (often to S and out again, 40 steps for a cell next door); the sub-list waits
-            # on the stack and is retreated to later, maybe from nearer. Not while a new saddle
-            # line waits for its retreat: that one is the paper's (step 3.4).
-            # (160 random worlds: l/nD 1.522 -> 1.512; steps retreating for the cable 1310 -> 678.)
+        """An action towards the first candidate with a good direct path (or a stacked sub-list's
+        cell with a shorter one), else the best candidate by any route (retreating along the
+        cable first if needed); defers candidates with none. dist: steps from the robot through
+        covered cells, if the caller has them."""
+        got = self._first_direct(cands)
+        if fixed is None and not self._saddle_pending and len(self.stack) > 1:
+            # The cable check can make the sub-list's near cells want a retreat first (the cable
+            # went round an obstacle the other way: it would arrive too long), so its first cell
+            # reached directly may be far, or there is none. A stacked sub-list's cell reached
+            # directly in fewer steps comes first: it costs only its travel, where the retreat
+            # and the way back cost both (often to S and out again, 40 steps for a cell next
+            # door), or the long travel walks past it to be walked back for. The sub-list waits
+            # on the stack, maybe to be reached from nearer. Not while a new saddle line waits for
+            # its retreat: that one is the paper's (step 3.4). (When none was direct, 160 random
+            # worlds: l/nD 1.522 -> 1.512; also when the direct one is farther: 1.4552 -> 1.4373,
+            # 160 of any kind 1.4654 -> 1.4505, cluttered 2.136 -> 1.915.)
             top = self.stack[-1]
             if dist is None:
                 dist = bfs(self.cell, self._covered, self._edge_ok)
+            limit = math.inf if got is None else len(got[1])
             others = sorted(
                 (self._steps_to(c, dist), round(self.grid.vbar(c), 9), c)
                 for c in self.open
                 if c not in self.deferred and self.label.get(c) != top and self.label.get(c) in self.stack
             )
-            act = self._direct_travel([c for s, _, c in others if s < math.inf])
-            if act is not None:
-                self._to_top(self.label[act.target])
-        if act is not None:
-            return act
+            alt = self._first_direct([c for s, _, c in others if s < limit])
+            if alt is not None:
+                self._to_top(self.label[alt[0]])
+                got = alt
+        if got is not None:
+            return self._travel(*got)
         for c in cands:
             opt = self._best_route(c)
             if opt is None and self._saddle_edges:
@@ -811,14 +817,16 @@ class TCPlanner:
         chk = self._check(path)
         return self._travel(c, path, chk) if chk.ok and self._good_class(c, chk.final_length) else None
 
-    def _direct_travel(self, cands: list[Cell]) -> Action | None:
-        """Travel to the first of the first few candidates whose fewest-steps path passes the
-        cable check and arrives in the good class (no retreat needed), else None."""
+    def _first_direct(self, cands: list[Cell]) -> tuple[Cell, tuple[Cell, ...], Check] | None:
+        """(cell, path, check) of the first of the first few candidates whose fewest-steps path
+        passes the cable check and arrives in the good class (no retreat needed), else None."""
         for c in cands[:DIRECT_TRIES]:
             path = self._direct_path(c)
-            act = None if path is None else self._travel_if_good(c, path)
-            if act is not None:
-                return act
+            if path is None:
+                continue
+            chk = self._check(path)
+            if chk.ok and self._good_class(c, chk.final_length):
+                return c, path, chk
         return None
 
     def _direct_path(self, c: Cell, start: Cell | None = None) -> tuple[Cell, ...] | None:
