@@ -12,6 +12,7 @@ from tc_robot.config import RunConfig
 from tc_robot.core.calibration import load_calibration
 from tc_robot.core.controller import (
     CORNER_SIGMA_M,
+    DROP_EXCLUDE_M,
     LOST_S,
     MAX_DOCKS,
     PAYOUT_HOLD_S,
@@ -580,6 +581,42 @@ def test_a_payout_well_under_a_phantom_wrap_lets_go_of_it_in_the_estimate_and_th
     assert not ctl.state.aborting and ctl.state.phase == "moving"
     ev = [r[2] for r in ctl._records if r[0] == "/planner/event" and r[2]["kind"] == "cable_let_go"]
     assert len(ev) == 1 and ev[0]["planner_dropped"] == 2
+
+
+def test_a_hairpin_the_real_cable_cannot_hold_does_not_stop_a_phantom_wrap_being_let_go_of():
+    # A box of cells x = -3..-2, y = 0..1; the models went over its top to (-4, -1), wrapping its
+    # top-right corner TR and top-left corner TL. The estimate is now just beyond TR, at
+    # (-1.3, 1.6) D, and the reel reads the straight cable from S. Without TL, the cable would
+    # turn back round TR on the box's free side, a hairpin no taut cable holds: it is only
+    # 0.28 D longer than the payout, and used to keep the straight cable from being adopted
+    # (lost, retracing home). It does not count now: both wraps go, and coverage goes on.
+    ctl = make_controller()
+    D, (bx, by) = ctl.D, ctl.base
+    covered_but(ctl, range(-5, 2), range(-2, 4), lambda c: c[0] in (-3, -2) and c[1] in (0, 1))
+    ctl.planner._rebuild_cable()
+    for i, j in ((-1, 2), (-4, 2), (-4, -1)):
+        ctl.cable.move_to((bx + i * D, by + j * D))
+    tr, tl = (bx - 1.5 * D, by + 1.5 * D), (bx - 3.5 * D, by + 1.5 * D)
+    assert [(round(a, 9), round(b, 9)) for a, b in ctl.cable.corners()[1:]] == [
+        (round(tr[0], 9), round(tr[1], 9)),
+        (round(tl[0], 9), round(tl[1], 9)),
+    ]
+    p = (bx - 1.3 * D, by + 1.6 * D)
+    ctl.localizer.reset((*p, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    straight = math.dist(ctl.base, p)
+    lengths = ctl.cable.lengths_dropping(p)
+    assert lengths[1] - straight < DROP_EXCLUDE_M * D  # the hairpin is within the old exclusion
+    assert not ctl.cable.holds_dropping(1, p) and ctl.cable.holds_dropping(2, p)
+    ctl.state.payout_m = straight - 0.01
+    ctl.state.phase = "moving"
+    innovation = ctl.state.payout_m - ctl.cable.length()
+    assert innovation < -D
+    assert ctl._check_lost(0.0, innovation) == []
+    assert ctl._check_lost(LOST_S + 0.1, innovation) == []
+    assert ctl.cable.corners() == [ctl.base] and abs(ctl.cable.length() - straight) < 1e-6
+    assert not ctl.state.aborting and ctl.state.phase == "moving"
+    ev = [r[2] for r in ctl._records if r[0] == "/planner/event" and r[2]["kind"] == "cable_let_go"]
+    assert len(ev) == 1 and len(ev[0]["corners"]) == 2
 
 
 def test_a_planner_with_no_way_home_over_its_model_is_not_the_end_the_robot_retraces_its_way():

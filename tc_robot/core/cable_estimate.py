@@ -58,19 +58,31 @@ class EstimatedCable:
         """The cable's length to p with its last k wrap corners let go of, for k = 0, 1, ... ."""
         return [self.cable.length_dropping(k, p) for k in range(len(self.cable.anchors))]
 
-    def drop_last(self, k: int, p: Point) -> bool:
-        """Let go of the last k wrap corners: the cable runs straight from the one before to p.
-
-        The cable is rebuilt over the same obstacles through the corners kept, then p; False (and
-        nothing changed) if that does not give exactly those corners back."""
+    def _dropping(self, k: int, p: Point) -> Cable | None:
+        """The cable rebuilt over the same obstacles through all but its last k wrap corners, then
+        p; None unless that gives exactly those corners back (a taut cable holds them all)."""
         keep = self.cable.anchors[: len(self.cable.anchors) - k]
         if k <= 0 or not keep:
-            return False
+            return None
         self._refresh()
         cab = self._replayed([*keep, p])
         if len(cab.anchors) != len(keep) or any(
             math.dist(u, v) > 1e-6 for u, v in zip(cab.anchors, keep, strict=True)
         ):
+            return None
+        return cab
+
+    def holds_dropping(self, k: int, p: Point) -> bool:
+        """Whether the cable without its last k wrap corners, to p, would hold the ones kept (k = 0:
+        the cable as it is). Without the later corners an earlier one may not be in the way of
+        the straight line any more (a hairpin round a corner): the real cable cannot be so."""
+        return k == 0 or self._dropping(k, p) is not None
+
+    def drop_last(self, k: int, p: Point) -> bool:
+        """Let go of the last k wrap corners: the cable runs straight from the one before to p.
+        False (and nothing changed) if the corners kept would not hold (holds_dropping)."""
+        cab = self._dropping(k, p)
+        if cab is None:
             return False
         self.cable = cab
         return True

@@ -1374,7 +1374,9 @@ class Controller:
         the hypotheses are the model with its last k wrap corners let go of (k = 1, 2, ...); the
         one with the fewest let go whose length agrees with the payout (DROP_AGREE_M D), every one
         with fewer being at least DROP_EXCLUDE_M D longer, is adopted, by the cable estimate (and
-        so the EKF's corner states) and by the planner's model. The planner's model lets go only
+        so the EKF's corner states) and by the planner's model. Only a cable that would hold its
+        corners counts (without the later ones, an earlier corner may be a hairpin the real cable
+        slides off): it alone is a length the real cable can have. The planner's model lets go only
         of wraps without which it is still no shorter than the reel says the real cable is: its
         length is what keeps moves inside L.
         """
@@ -1384,12 +1386,14 @@ class Controller:
         x, y, _ = self.localizer.pose
         payout = s.payout_m
         lengths = self.cable.lengths_dropping((x, y))
+        held = [self.cable.holds_dropping(k, (x, y)) for k in range(len(lengths))]
         k = next(
             (
                 k
                 for k in range(1, len(lengths))
-                if abs(lengths[k] - payout) <= DROP_AGREE_M * self.D
-                and all(lengths[j] - payout >= DROP_EXCLUDE_M * self.D for j in range(k))
+                if held[k]
+                and abs(lengths[k] - payout) <= DROP_AGREE_M * self.D
+                and all(lengths[j] - payout >= DROP_EXCLUDE_M * self.D for j in range(k) if held[j])
             ),
             None,
         )
