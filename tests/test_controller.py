@@ -619,6 +619,35 @@ def test_a_hairpin_the_real_cable_cannot_hold_does_not_stop_a_phantom_wrap_being
     assert len(ev) == 1 and len(ev[0]["corners"]) == 2
 
 
+def test_a_phantom_wrap_is_let_go_of_on_the_retrace_home_too():
+    # The robot is already retracing its trail home when the reel reads the straight cable the
+    # models' two wraps over a wall of blocked cells rule out. Before, the lost check was off on a
+    # retrace: the payout stayed gated all the way home and the estimate drifted by odometry
+    # alone (random polygons 197 was 0.5 m off and stuck three cells from S). Now both wraps go;
+    # the retrace goes on, and no second one is started.
+    ctl = make_controller()
+    D, (bx, by) = ctl.D, ctl.base
+    covered_but(ctl, range(-1, 4), range(-3, 5), lambda c: c[0] == 1 and -2 <= c[1] <= 2)
+    ctl.planner._rebuild_cable()
+    for i, j in ((0, 3), (2, 3), (2, -2)):
+        ctl.cable.move_to((bx + i * D, by + j * D))
+    assert len(ctl.cable.corners()) == 3
+    end = (bx + 2 * D, by - 2 * D)
+    ctl.localizer.reset((*end, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl._retracing = True
+    ctl.state.aborting = "retracing: payout shorter than the model"
+    ctl.state.phase = "moving"
+    straight = math.dist(ctl.base, end)
+    ctl.state.payout_m = straight - 0.01
+    innovation = ctl.state.payout_m - ctl.cable.length()
+    assert ctl._check_lost(0.0, innovation) == []
+    assert ctl._check_lost(LOST_S + 0.1, innovation) == []
+    assert ctl.cable.corners() == [ctl.base]
+    assert ctl._retracing and ctl.state.phase == "moving"
+    kinds = [r[2]["kind"] for r in ctl._records if r[0] == "/planner/event"]
+    assert kinds.count("cable_let_go") == 1 and "retrace" not in kinds
+
+
 def test_a_planner_with_no_way_home_over_its_model_is_not_the_end_the_robot_retraces_its_way():
     # The planner's cable model, out of step with the real cable, finds no way home from (2, 1):
     # before, the run stopped there ("no way home"); the way the robot came is one.

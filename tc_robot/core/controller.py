@@ -1348,12 +1348,7 @@ class Controller:
         place (over the real cable, into walls), so the robot stops and asks for a hand.
         """
         s = self.state
-        if (
-            s.phase in ("done", "stopped")
-            or self._retracing
-            or math.isnan(innovation)
-            or abs(innovation) < self.D
-        ):
+        if s.phase in ("done", "stopped") or math.isnan(innovation) or abs(innovation) < self.D:
             self._lost_since = None
             return []
         if self._lost_since is None:
@@ -1361,6 +1356,11 @@ class Controller:
         if t - self._lost_since < LOST_S:
             return []
         if innovation < 0 and self._drops < MAX_DROPS and self._let_go_of_phantom_wraps(t):
+            self._lost_since = None
+            return []
+        if self._retracing:
+            # Already on the way home by the trail; phantom wraps are still let go of on the way
+            # (with them the payout stays gated and the estimate drifts by odometry alone).
             self._lost_since = None
             return []
         return self._retrace_home(t, innovation)
