@@ -1386,14 +1386,17 @@ class Controller:
         x, y, _ = self.localizer.pose
         payout = s.payout_m
         lengths = self.cable.lengths_dropping((x, y))
-        held = [self.cable.holds_dropping(k, (x, y)) for k in range(len(lengths))]
+
+        def held(j: int) -> bool:  # a replay of the cable: asked only where the length decides
+            return self.cable.holds_dropping(j, (x, y))
+
         k = next(
             (
                 k
                 for k in range(1, len(lengths))
-                if held[k]
-                and abs(lengths[k] - payout) <= DROP_AGREE_M * self.D
-                and all(lengths[j] - payout >= DROP_EXCLUDE_M * self.D for j in range(k) if held[j])
+                if abs(lengths[k] - payout) <= DROP_AGREE_M * self.D
+                and held(k)
+                and all(lengths[j] - payout >= DROP_EXCLUDE_M * self.D or not held(j) for j in range(k))
             ),
             None,
         )
