@@ -1,3 +1,4 @@
+import math
 import warnings
 
 import numpy as np
@@ -38,7 +39,12 @@ def test_offline_visits_every_cell_once_before_the_final_retreat(tmp_path):
     assert all(m.kind == "travel" and len(m.path) == 1 for m in before)  # one new cell per step
     cells = [(0, 0)] + [m.target for m in before]
     assert len(cells) == len(set(cells)) == rep["accessible_cells"]
-    assert rep["path_length_m"] == pytest.approx((len(cells) - 1 + len(final.path)) * world.cell_size)
+    # The way home is driven past its staircase corners diagonally: never longer than its steps.
+    cut = set(final.cut)
+    home = [cells[-1]] + [c for i, c in enumerate(final.path) if i not in cut]
+    home_m = sum(math.dist(a, b) for a, b in zip(home, home[1:], strict=False)) * world.cell_size
+    assert home_m <= len(final.path) * world.cell_size + 1e-9
+    assert rep["path_length_m"] == pytest.approx((len(cells) - 1) * world.cell_size + home_m)
 
 
 def test_bundled_fig4_admits_no_single_visit_sweep():

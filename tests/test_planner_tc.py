@@ -44,7 +44,7 @@ def _drive(world, bumps_on):
         act = p.next_action()
         if act is None:
             break
-        for c in act.path:
+        for c in act.driven():
             if bumps_on(p, here, c, act):
                 bumps += 1
                 p.on_blocked(here, c)
@@ -491,3 +491,145 @@ def test_a_cable_model_shorter_than_the_real_cable_takes_the_real_way_round_neve
     assert p.cable_points() == points
     assert not p.adopt_cable([points[0], points[-1]])  # straight: shorter, refused
     assert p.cable_points() == points
+
+
+def _covered_disc(grid, target):
+    """Whether the robot's disc over (fractional) cell coordinates (x, y) is over cells the
+    planner had covered (or the action's target): an independent sampled test."""
+
+    def ok(x, y):
+        r = 0.5 - 1e-6
+        for i in range(int(np.floor(x - r + 0.5)), int(np.floor(x + r + 0.5)) + 1):
+            for j in range(int(np.floor(y - r + 0.5)), int(np.floor(y + r + 0.5)) + 1):
+                gx, gy = max(abs(x - i) - 0.5, 0.0), max(abs(y - j) - 0.5, 0.0)
+                if gx * gx + gy * gy < r * r and not (grid.state((i, j)) == COVERED or (i, j) == target):
+                    return False
+        return True
+
+    return ok
+
+
+@pytest.mark.parametrize(("seed", "kind"), [(31, "boxes"), (32, "polygons"), (33, "internal"), (34, "room")])
+def test_cut_corners_are_driven_over_covered_floor_only(seed, kind):
+    # A leg past cut corners must keep the robot's whole disc over cells the planner has covered
+    # (sampled along the leg, apart from the planner's own block test), and there must be such
+    # legs: across open floor a staircase is driven as straight lines.
+    world = random_world(seed, kind)
+    p = make_planner("tc", world.base, world.cell_size, world.cable_length)
+    sense = _sensing(world)
+    p.start()
+    p.on_arrival((0, 0), sense((0, 0)))
+    here, legs = (0, 0), 0
+    for _ in range(5000):
+        act = p.next_action()
+        if act is None:
+            break
+        ok = _covered_disc(p.grid, act.target)
+        for c in act.driven():
+            if abs(c[0] - here[0]) + abs(c[1] - here[1]) != 1:
+                legs += 1
+                n = int(np.ceil(20 * np.hypot(c[0] - here[0], c[1] - here[1])))
+                for k in range(n + 1):
+                    x = here[0] + (c[0] - here[0]) * k / n
+                    y = here[1] + (c[1] - here[1]) * k / n
+                    assert ok(x, y), (here, c, act)
+            here = c
+            p.on_arrival(c, sense(c) if c == act.target else {})
+    assert here == (0, 0) and p.events[-1].kind == "done"
+    assert legs > 0
+
+
+def test_the_way_home_across_an_open_room_is_driven_straight_not_as_a_staircase(tmp_path):
+    path = tmp_path / "open.toml"
+    path.write_text(OPEN_ROOM)
+    world = load_world(path)
+    p = make_planner("tc", world.base, world.cell_size, world.cable_length)
+    sense = _sensing(world)
+    p.start()
+    p.on_arrival((0, 0), sense((0, 0)))
+    here = (0, 0)
+
+    def rectangle_covered(c):
+        return all(p.grid.state((i, j)) == COVERED for i in range(c[0] + 1) for j in range(c[1] + 1))
+
+    # Drive until the robot is well off the axes through S, all the floor between it and S covered.
+    while min(here) < 3 or not rectangle_covered(here):
+        act = p.next_action()
+        for c in act.driven():
+            here = c
+            p.on_arrival(c, sense(c) if c == act.target else {})
+    home = p.retreat_action()  # the daemon's abort: home along the cable
+    assert home.kind == "retreat" and home.target == (0, 0)
+    pts = [here, *home.driven()]
+    driven = sum(float(np.hypot(b[0] - a[0], b[1] - a[1])) for a, b in zip(pts, pts[1:], strict=False))
+    # The room is open: the way home is a staircase of len(path) steps, driven as diagonals
+    # (sqrt(2) a step pair) and straight runs: no longer than the 8-connected distance.
+    dx, dy = sorted(abs(v) for v in here)
+    assert driven <= dy + (np.sqrt(2) - 1) * dx + 1e-9
+    assert driven < 0.8 * len(home.path)
+
+
+OPEN_ROOM = """
+name = "open"
+cell_size = 0.34
+cable_length = 5.0
+grid = '''
+........
+........
+........
+........
+........
+S.......
+'''
+"""
+
+
+@pytest.mark.parametrize(
+    ("b", "blocked", "edge", "ok"),
+    [
+        ((1, 1), set(), None, True),
+        ((1, 1), {(1, 0)}, None, False),  # the diagonal's block lacks a cell
+        ((3, 1), set(), None, True),
+        ((3, 1), {(0, 1)}, None, False),  # the first block the leg crosses
+        ((3, 1), {(3, 0)}, None, False),  # the last one
+        ((3, 1), {(1, -1), (-1, 0), (4, 1)}, None, True),  # cells the leg does not reach
+        ((2, 2), {(2, 0), (0, 2)}, None, True),  # through the centre of (1, 1): two blocks only
+        ((2, 2), {(0, 1)}, None, False),
+        ((1, 1), set(), ((0, 1), (1, 1)), False),  # a step of its block is forbidden
+        ((3, 0), {(2, 0)}, None, False),  # along a row: each step
+        ((3, 0), {(1, 1)}, None, True),
+    ],
+)
+def test_straight_leg_ok(b, blocked, edge, ok):
+    from tc_robot.core.planner.paths import straight_leg_ok
+
+    def edge_ok(p, q):
+        return edge is None or {p, q} != set(edge)
+
+    assert straight_leg_ok((0, 0), b, lambda c: c not in blocked, edge_ok) is ok
+
+
+def test_a_leg_stopped_where_four_covered_cells_meet_is_not_driven_again():
+    # A chair leg where four covered cells meet: the cells are free at their centres, and axis
+    # steps pass it, but a leg through the corner is stopped. No later leg crosses those blocks.
+    from tc_robot.core.planner.paths import leg_blocks
+
+    world = load_world("small-room")
+    stopped: set = set()
+    later = []
+
+    def bumps_on(p, here, c, act):
+        if abs(c[0] - here[0]) + abs(c[1] - here[1]) == 1:
+            return False
+        blocks = set(leg_blocks(here, c))
+        if not stopped:
+            stopped.update(blocks)
+            return True
+        if blocks & stopped:
+            later.append((here, c))
+        return False
+
+    p, here, bumps = _drive(world, bumps_on)
+    assert stopped and bumps == 1 and not later
+    assert here == (0, 0) and p.events[-1].kind == "done"
+    assert len(set(p.grid.cells_with(COVERED))) == int(np.sum(world.free_cells()))

@@ -656,14 +656,16 @@ class Controller:
                 self._log(t, 4, f"the retreat found no way home from {self.cell}: stopping here")
             return self._finish(t)
         self.action = act
-        self._path_cells = list(act.path)
+        # Cut corners are not driven through (a diagonal leg instead), nor reported as entered.
+        driven = act.driven()
+        self._path_cells = list(driven)
         self._emit(t, "/planner/event", {"kind": "action", **act.to_dict()})
         s.phase = "moving"
         if act.stop_at is not None:
             self._stops[act.target] = (float(act.stop_at[0]), float(act.stop_at[1]))
-        points = [self._home(c) for c in act.path]
+        points = [self._home(c) for c in driven]
         start = self._home(self.cell)
-        shift = self._nudges.get((self.cell, act.path[0])) if act.path else None
+        shift = self._nudges.get((self.cell, driven[0])) if driven else None
         if shift is not None:
             start = (start[0] + shift[0], start[1] + shift[1])
             points[0] = (points[0][0] + shift[0], points[0][1] + shift[1])
@@ -1006,7 +1008,11 @@ class Controller:
         # (The heading is taken as it is: the bumper only says front / front-left / front-right.)
         nxt = self._path_cells[0] if self._path_cells else None
         hit = None
-        if self.tracker.certain_cell(x, y, self.localizer.cov) is not None:
+        # On a straight leg past cut corners the robot may be cells away from `self.cell` (the
+        # leg's start): what it touched is not told from there (no wall fix from it); the leg
+        # counts its bumps like any move, then is marked blocked (no leg through there again).
+        on_leg = nxt is not None and abs(nxt[0] - self.cell[0]) + abs(nxt[1] - self.cell[1]) > 1
+        if not on_leg and self.tracker.certain_cell(x, y, self.localizer.cov) is not None:
             if stall:
                 k = self._touching_wall(nxt)
                 if k is not None:
@@ -1171,7 +1177,8 @@ class Controller:
         a, b = move
         if b is None or b == a:
             return
-        dx, dy = b[0] - a[0], b[1] - a[1]
+        n = math.hypot(b[0] - a[0], b[1] - a[1])  # a diagonal leg (cut corner) too
+        dx, dy = (b[0] - a[0]) / n, (b[1] - a[1]) / n
         ox, oy = self._nudges.get((a, b), (0.0, 0.0))
         off = max(-NUDGE_MAX_M, min(NUDGE_MAX_M, (ox * -dy + oy * dx) + sign * NUDGE_M))
         self._nudges[(a, b)] = (-dy * off, dx * off)

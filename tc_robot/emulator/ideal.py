@@ -70,8 +70,9 @@ def run_ideal(world, planner: str = "tc", *, margin: float = 0.0, max_steps: int
         if act is None:
             run.decision_s.append(dt)
             break
-        for c in act.path:
-            if abs(c[0] - here[0]) + abs(c[1] - here[1]) != 1:
+        for c in act.driven():
+            # A step is to a neighbour, or a straight leg past cut corners over free floor only.
+            if abs(c[0] - here[0]) + abs(c[1] - here[1]) != 1 and not _leg_clear(here, c, is_free):
                 run.bad_moves += 1
             if not is_free(c):
                 t0 = time.perf_counter()
@@ -96,3 +97,21 @@ def run_ideal(world, planner: str = "tc", *, margin: float = 0.0, max_steps: int
     pose = at
     run.report = ref.report(t, pose, cable.length())
     return run
+
+
+def _leg_clear(a, b, is_free) -> bool:
+    """Whether the robot's disc (diameter a cell) stays over free cells all along the straight leg
+    between the centres of cells a and b (cell units). Sampled a twentieth of a cell apart, and
+    apart from the planner's own test: the emulator checks what it is told to drive."""
+    n = max(1, math.ceil(20 * math.dist(a, b)))
+    r = 0.5 - 1e-6  # touching a neighbour's edge is not entering it
+    for k in range(n + 1):
+        x = a[0] + (b[0] - a[0]) * k / n
+        y = a[1] + (b[1] - a[1]) * k / n
+        for i in range(math.floor(x - r + 0.5), math.floor(x + r + 0.5) + 1):
+            for j in range(math.floor(y - r + 0.5), math.floor(y + r + 0.5) + 1):
+                gx = max(abs(x - i) - 0.5, 0.0)
+                gy = max(abs(y - j) - 0.5, 0.0)
+                if gx * gx + gy * gy < r * r and not is_free((i, j)):
+                    return False
+    return True

@@ -10,6 +10,9 @@ Driving protocol (all planners):
      Intermediate cells may also carry neighbours (used if given). A failed move into a cell
      (bump) is reported with `on_blocked(current_cell, blocked_cell)`; the rest of the action is
      then void and `next_action()` replans.
+     The cells listed in `a.cut` are corners not driven through: the robot drives straight to the
+     centres of `a.driven()` (a step is then diagonal, within four covered cells) and reports
+     arrivals at those cells only.
 Retreat actions look like travel actions (kind "retreat"): a path back along the cable.
 A travel action may carry `stop_at`: the target cell's centre is out of the cable's reach under the
 margin, so the last step ends at that point inside the cell (a "reach-in") instead of its centre.
@@ -32,11 +35,23 @@ class Action:
     path: tuple[Cell, ...]  # cells in order, current cell excluded, ending at target
     target: Cell
     stop_at: Point | None = None  # metres: where the last step stops short of the centre
+    # Indices into `path` of corner cells the robot does not drive through: it goes diagonally
+    # from the cell before to the cell after, inside a 2x2 block of covered cells.
+    cut: tuple[int, ...] = ()
+
+    def driven(self) -> tuple[Cell, ...]:
+        """The cells whose centres the robot drives to, in order (`path` less the cut corners)."""
+        if not self.cut:
+            return self.path
+        cut = set(self.cut)
+        return tuple(c for i, c in enumerate(self.path) if i not in cut)
 
     def to_dict(self) -> dict:
         out = {"kind": self.kind, "path": [list(c) for c in self.path], "target": list(self.target)}
         if self.stop_at is not None:
             out["stop_at"] = [round(self.stop_at[0], 6), round(self.stop_at[1], 6)]
+        if self.cut:
+            out["cut"] = list(self.cut)
         return out
 
 

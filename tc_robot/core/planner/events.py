@@ -51,8 +51,9 @@ class Travel(_EventBase):
 
     target: Cell
     path: tuple[Cell, ...]
-    length_m: float
+    length_m: float  # as driven (corners cut diagonally)
     cable_m: float  # cable model length on arrival
+    cut: tuple[int, ...] = ()  # indices of path cells driven past diagonally
     kind: str = field(default="travel", init=False)
 
 
@@ -102,6 +103,7 @@ class Retreat(_EventBase):
     reason: str  # "saddle_line" | "cable" | "corridor" | "home"
     path: tuple[Cell, ...]
     cable_m: float  # cable model length after the retreat
+    cut: tuple[int, ...] = ()  # indices of path cells driven past diagonally
     kind: str = field(default="retreat", init=False)
 
 

@@ -15,6 +15,9 @@ from dataclasses import dataclass
 
 from tc_robot.core.grid import NEIGHBOURS
 
+DIAGONALS = ((1, 1), (-1, 1), (-1, -1), (1, -1))
+SQRT2 = math.sqrt(2.0)
+
 Cell = tuple[int, int]
 Point = tuple[float, float]
 
@@ -44,10 +47,14 @@ def shortest_path(
     *,
     line: tuple[Cell, Cell] | None = None,
     edge_ok: Callable[[Cell, Cell], bool] | None = None,
+    corner: Callable[[Cell, Cell], Cell | None] | None = None,
 ) -> tuple[Cell, ...] | None:
     """Fewest-steps path start -> goal (start excluded, goal included; the goal itself need not be
     passable). Among equally short paths the one hugging the straight line `line` (default
     start -> goal) wins: staying near the taut string keeps the cable where the check expects it.
+
+    With `corner(c, q)`, a diagonal step c -> q costs sqrt(2) where it returns the cell to list
+    between them (the robot drives past it diagonally), and the path is the shortest driven one.
     """
     if start == goal:
         return ()
@@ -63,11 +70,16 @@ def shortest_path(
     # (< 1 step over any path of under 10^4 cells), so step optimality is kept.
     eps = 1e-5
 
-    def h(c: Cell) -> int:
-        return abs(c[0] - goal[0]) + abs(c[1] - goal[1])
+    def h(c: Cell) -> float:
+        dx, dy = abs(c[0] - goal[0]), abs(c[1] - goal[1])
+        if corner is None:
+            return dx + dy
+        return max(dx, dy) + (SQRT2 - 1.0) * min(dx, dy)
 
+    moves = NEIGHBOURS if corner is None else (*NEIGHBOURS, *DIAGONALS)
     g: dict[Cell, float] = {start: 0.0}
     parent: dict[Cell, Cell] = {}
+    via: dict[Cell, Cell] = {}  # the corner listed before a cell reached diagonally
     heap = [(h(start), 0.0, start)]
     while heap:
         _, gc, c = heapq.heappop(heap)
@@ -75,24 +87,91 @@ def shortest_path(
             break
         if gc > g[c]:
             continue
-        for dc, dr in NEIGHBOURS:
+        for dc, dr in moves:
             q = (c[0] + dc, c[1] + dr)
             if q != goal and not passable(q):
                 continue
-            if edge_ok is not None and not edge_ok(c, q):
-                continue
-            gq = gc + 1.0 + eps * off_line(q)
+            if dc and dr:
+                b = corner(c, q) if corner is not None else None
+                if b is None:
+                    continue
+                step = SQRT2
+            else:
+                if edge_ok is not None and not edge_ok(c, q):
+                    continue
+                b, step = None, 1.0
+            gq = gc + step + eps * off_line(q)
             if gq < g.get(q, math.inf) - 1e-12:
                 g[q] = gq
                 parent[q] = c
+                if b is None:
+                    via.pop(q, None)
+                else:
+                    via[q] = b
                 heapq.heappush(heap, (gq + h(q), gq, q))
     if goal not in parent:
         return None
     out = [goal]
     while out[-1] != start:
-        out.append(parent[out[-1]])
+        q = out[-1]
+        if q in via:
+            out.append(via[q])
+        out.append(parent[q])
     out.reverse()
     return tuple(out[1:])
+
+
+def leg_blocks(a: Cell, b: Cell) -> list[Cell]:
+    """The 2x2 blocks of cells (named by their lower-left cell) whose square between centres the
+    straight leg between the centres of a and b crosses, in order; none for a leg along a row or
+    column (it runs on the squares' edges)."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    if dx == 0 or dy == 0:
+        return []
+    # Where the leg crosses the lines through cell centres; between two crossings it is inside
+    # one block's square.
+    ts = {0.0, 1.0}
+    ts.update((x - a[0]) / dx for x in range(min(a[0], b[0]) + 1, max(a[0], b[0])))
+    ts.update((y - a[1]) / dy for y in range(min(a[1], b[1]) + 1, max(a[1], b[1])))
+    order = sorted(ts)
+    out: list[Cell] = []
+    for t0, t1 in zip(order, order[1:], strict=False):
+        tm = 0.5 * (t0 + t1)
+        out.append((math.floor(a[0] + tm * dx), math.floor(a[1] + tm * dy)))
+    return out
+
+
+def straight_leg_ok(
+    a: Cell,
+    b: Cell,
+    cell_ok: Callable[[Cell], bool],
+    edge_ok: Callable[[Cell, Cell], bool],
+    block_ok: Callable[[Cell], bool] | None = None,
+) -> bool:
+    """Whether the robot may drive straight from the centre of cell a to that of b over floor
+    that steps between `cell_ok` cells (each allowed by `edge_ok`) sweep. Along a row or column
+    that is each step on the way. Otherwise each block of `leg_blocks` must have its four cells and
+    its four steps allowed (and pass `block_ok`): those four steps sweep the block's square grown
+    by half a cell, which holds the robot's disc at any centre inside the square."""
+    dx, dy = b[0] - a[0], b[1] - a[1]
+    if dx == 0 or dy == 0:
+        sx, sy = (dx > 0) - (dx < 0), (dy > 0) - (dy < 0)
+        c = a
+        while c != b:
+            q = (c[0] + sx, c[1] + sy)
+            if not cell_ok(q) or not edge_ok(c, q):
+                return False
+            c = q
+        return True
+    for i, j in leg_blocks(a, b):
+        if block_ok is not None and not block_ok((i, j)):
+            return False
+        ll, lr, ul, ur = (i, j), (i + 1, j), (i, j + 1), (i + 1, j + 1)
+        if not (cell_ok(ll) and cell_ok(lr) and cell_ok(ul) and cell_ok(ur)):
+            return False
+        if not (edge_ok(ll, lr) and edge_ok(ul, ur) and edge_ok(ll, ul) and edge_ok(lr, ur)):
+            return False
+    return True
 
 
 @dataclass(frozen=True, slots=True)

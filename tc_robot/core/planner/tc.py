@@ -44,7 +44,15 @@ import numpy as np
 from tc_robot.core.grid import COVERED, FREE, NEIGHBOURS, OBSTACLE, UNKNOWN, KnownGrid
 from tc_robot.core.planner import events as ev
 from tc_robot.core.planner.base import Action
-from tc_robot.core.planner.paths import Check, bfs, check_path, seg_dist, shortest_path
+from tc_robot.core.planner.paths import (
+    Check,
+    bfs,
+    check_path,
+    leg_blocks,
+    seg_dist,
+    shortest_path,
+    straight_leg_ok,
+)
 
 if TYPE_CHECKING:
     from tc_robot.core.cable import Cable
@@ -97,6 +105,15 @@ class TCPlanner:
     # more path on 100 random worlds (mean l/nD 1.70 against 1.53): at the end of each arc the robot
     # jumped back for the band's far end. Every route is checked against the cable model anyway.
     window_cells = math.inf
+    # Drive diagonally past the corners of staircase paths over covered floor (`_corner_cuts`),
+    # and plan travel by driven length (a diagonal sqrt(2) cells) so that there are such corners.
+    corner_cuts = True
+    diagonal_paths = True
+    # A leg spans at most this many cells along each axis. One: the robot stays inside the 2x2
+    # block it cuts, so the controller still reads a bump from the cell it left. Longer legs
+    # (up to 99) made the bundled worlds 1.519 -> 1.512 in ideal mode, but the full stack over
+    # seeds 0-8 covered 75 of 81 runs fully against 77 (cluttered seed 3 did not come home).
+    leg_span = 1
 
     def __init__(self, base: Point, cell_size: float, cable_length: float, *, margin: float = 0.0):
         self.grid = KnownGrid(base, cell_size)
@@ -146,6 +163,7 @@ class TCPlanner:
         # Steps between covered cells the robot was stopped on (a sliver of an off-grid obstacle
         # between them, or a door that closed): covered stays covered, but no route uses them.
         self._no_way: set[tuple[Cell, Cell]] = set()
+        self._no_leg: set[Cell] = set()  # 2x2 blocks (lower-left cell) a leg was stopped in
         self._virtual = True  # whether paths respect saddle lines (off for a fallback search)
         # A new saddle line was found: the next decision starts with the retreat across it.
         self._saddle_due = False
@@ -207,7 +225,12 @@ class TCPlanner:
         self._emit(ev.Blocked(self.cell, b))
         self.plan = []
         self.commit = None
-        if self.grid.state(b) != COVERED:
+        if abs(b[0] - self.cell[0]) + abs(b[1] - self.cell[1]) != 1:
+            # Stopped on a straight leg past cut corners: something the covered cells do not show
+            # (a chair leg where four cells meet). No leg crosses those blocks again; the cells
+            # stay as they are, and the way on is replanned (in axis steps there).
+            self._no_leg.update(leg_blocks(self.cell, b))
+        elif self.grid.state(b) != COVERED:
             self.grid.set_state(b, OBSTACLE)
             self._forget(b)
             self._cable_dirty = True
@@ -831,7 +854,15 @@ class TCPlanner:
 
     def _direct_path(self, c: Cell, start: Cell | None = None) -> tuple[Cell, ...] | None:
         start = self.cell if start is None else start
-        return shortest_path(start, c, self._covered, edge_ok=self._edge_ok)
+        corner = self._corner_of if self.corner_cuts and self.diagonal_paths else None
+        return shortest_path(start, c, self._covered, edge_ok=self._edge_ok, corner=corner)
+
+    def _corner_of(self, a: Cell, c: Cell) -> Cell | None:
+        """The corner to list between diagonal neighbours a and c, if the robot may drive a -> c."""
+        for b in ((c[0], a[1]), (a[0], c[1])):
+            if self._cuttable(a, b, c):
+                return b
+        return None
 
     def _best_route(self, c: Cell):
         """(retreat leg, travel path, check) of the shortest acceptable route to c, or None.
@@ -1070,25 +1101,100 @@ class TCPlanner:
         return q
 
     def _travel(self, c: Cell, path: tuple[Cell, ...], chk) -> Action:
-        self._emit(ev.Extract(c, self.grid.vbar(c), self.label.get(c, -1)))
-        self._emit(ev.Travel(c, path, len(path) * self.D, chk.final_length))
-        self.plan = list(path)
-        self.commit = None
         stop = self._stop_point(path) if chk.final_length > self.limit + 1e-9 else None
+        # A reach-in stop is placed on the last axis step: that corner stays.
+        cut = self._corner_cuts(path[:-1] if stop is not None else path, path, self.limit, self.clearance)
+        act = Action("travel", path, c, stop_at=stop, cut=cut)
+        driven = act.driven()
+        self._emit(ev.Extract(c, self.grid.vbar(c), self.label.get(c, -1)))
+        self._emit(ev.Travel(c, path, self._driven_m(driven), chk.final_length, cut))
+        self.plan = list(driven)
+        self.commit = None
         self._stop = None if stop is None else (c, stop)
         if stop is not None:
             self._emit(ev.ReachIn(c, stop, self.grid.vbar(c)))
-        return Action("travel", path, c, stop_at=stop)
+        return act
 
     def _retreat(self, path: tuple[Cell, ...], reason: str) -> Action:
         self._stop = None
-        chk = check_path(self.cable, self.cell, path, self._center, math.inf)
-        self._emit(ev.Retreat(path[-1], reason, path, chk.final_length))
+        act = Action("retreat", path, path[-1], cut=self._corner_cuts(path, path, math.inf, 0.0))
+        chk = check_path(self.cable, self.cell, act.driven(), self._center, math.inf)
+        self._emit(ev.Retreat(path[-1], reason, path, chk.final_length, act.cut))
         if reason == "saddle_line":
             self._pending_cells.clear()
             self._pending_edges = set()
-        self.plan = list(path)
-        return Action("retreat", path, path[-1])
+        self.plan = list(act.driven())
+        return act
+
+    def _driven_m(self, cells: Sequence[Cell]) -> float:
+        prev, out = self.pos, 0.0
+        for c in cells:
+            p = self._center(c)
+            out += math.dist(prev, p)
+            prev = p
+        return out
+
+    def _corner_cuts(
+        self, head: tuple[Cell, ...], path: tuple[Cell, ...], limit: float, clearance: float
+    ) -> tuple[int, ...]:
+        """Indices of the cells of `head` (a leading part of `path`) the robot may drive past:
+        from each cell driven to, a straight leg (up to `leg_span`) to the farthest cell of the
+        path it can reach over covered floor (`straight_leg_ok`: the sweep of steps between
+        covered cells holds the robot's disc all along the leg; the open target may end it).
+        Across open floor a staircase is most of a route's length: a diagonal costs sqrt(2) D for
+        2 D (bundled worlds l/nD 1.554 -> 1.519, 160 random worlds 1.437 -> 1.413). Not over a
+        step the robot was stopped on, a block a leg was stopped in, or a virtual boundary; and
+        only if the driven polyline passes the same cable check (crossing, clearance, limit) as
+        the path, else none (the path itself passed it)."""
+        if not self.corner_cuts or len(head) < 2:
+            return ()
+        pts = (self.cell, *path)
+        target = path[-1]
+
+        def cell_ok(q: Cell) -> bool:
+            return self._covered(q) or (q == target and self.grid.state(q) == FREE)
+
+        keep: list[int] = []  # indices into pts of the cells driven to
+        i = 0
+        while i < len(pts) - 1:
+            j = i + 1
+            if i < len(head):
+                # A leg spanning s cells each way passes at most 2 s cells of the path.
+                for k in range(min(len(head), i + 2 * self.leg_span), i + 1, -1):
+                    a, b = pts[i], pts[k]
+                    if max(abs(b[0] - a[0]), abs(b[1] - a[1])) > self.leg_span:
+                        continue
+                    if a[0] != b[0] and a[1] != b[1] and self._step_ok(a, b):
+                        if straight_leg_ok(a, b, cell_ok, self._edge_ok, self._leg_block_ok):
+                            j = k
+                            break
+            keep.append(j)
+            i = j
+        kept = set(keep)
+        cut = tuple(k - 1 for k in range(1, len(pts)) if k not in kept)
+        if not cut:
+            return ()
+        driven = [pts[k] for k in keep]
+        final = self.reach if limit != math.inf and self.grid.vbar(target) > self.limit + 1e-9 else None
+        chk = check_path(self.cable, self.cell, driven, self._center, limit, clearance, final_limit=final)
+        return cut if chk.ok else ()
+
+    def _leg_block_ok(self, block: Cell) -> bool:
+        return block not in self._no_leg
+
+    def _cuttable(self, a: Cell, b: Cell, c: Cell) -> bool:
+        if abs(a[0] - c[0]) != 1 or abs(a[1] - c[1]) != 1:
+            return False
+        if (min(a[0], c[0]), min(a[1], c[1])) in self._no_leg:
+            return False
+        d = (a[0] + c[0] - b[0], a[1] + c[1] - b[1])
+        if not (self._covered(a) and self._covered(b) and self._covered(d)):
+            return False
+        if not (self._covered(c) or self.grid.state(c) == FREE):
+            return False
+        if not self._step_ok(a, c):
+            return False
+        return all(self._edge_ok(p, q) for p, q in ((a, b), (b, c), (a, d), (d, c)))
 
     def adopt_cable(self, points: list[Point]) -> bool:
         """Take the way round the obstacles of `points` (S, wrap corners, robot: a cable the
