@@ -514,29 +514,22 @@ def test_cut_corners_are_driven_over_covered_floor_only(seed, kind):
     # A leg past cut corners must keep the robot's whole disc over cells the planner has covered
     # (sampled along the leg, apart from the planner's own block test), and there must be such
     # legs: across open floor a staircase is driven as straight lines.
-    world = random_world(seed, kind)
-    p = make_planner("tc", world.base, world.cell_size, world.cable_length)
-    sense = _sensing(world)
-    p.start()
-    p.on_arrival((0, 0), sense((0, 0)))
-    here, legs = (0, 0), 0
-    for _ in range(5000):
-        act = p.next_action()
-        if act is None:
-            break
-        ok = _covered_disc(p.grid, act.target)
-        for c in act.driven():
-            if abs(c[0] - here[0]) + abs(c[1] - here[1]) != 1:
-                legs += 1
-                n = int(np.ceil(20 * np.hypot(c[0] - here[0], c[1] - here[1])))
-                for k in range(n + 1):
-                    x = here[0] + (c[0] - here[0]) * k / n
-                    y = here[1] + (c[1] - here[1]) * k / n
-                    assert ok(x, y), (here, c, act)
-            here = c
-            p.on_arrival(c, sense(c) if c == act.target else {})
+    legs = []
+
+    def check(p, here, c, act):
+        if abs(c[0] - here[0]) + abs(c[1] - here[1]) != 1:
+            legs.append((here, c))
+            ok = _covered_disc(p.grid, act.target)
+            n = int(np.ceil(20 * np.hypot(c[0] - here[0], c[1] - here[1])))
+            for k in range(n + 1):
+                x = here[0] + (c[0] - here[0]) * k / n
+                y = here[1] + (c[1] - here[1]) * k / n
+                assert ok(x, y), (here, c, act)
+        return False  # never bumps
+
+    p, here, _ = _drive(random_world(seed, kind), check)
     assert here == (0, 0) and p.events[-1].kind == "done"
-    assert legs > 0
+    assert legs
 
 
 def test_the_way_home_across_an_open_room_is_driven_straight_not_as_a_staircase(tmp_path):
