@@ -1008,7 +1008,7 @@ class Controller:
         # (The heading is taken as it is: the bumper only says front / front-left / front-right.)
         nxt = self._path_cells[0] if self._path_cells else None
         hit = None
-        # On a straight leg past cut corners the robot may be cells away from `self.cell` (the
+        # On a straight leg past cut corners the robot may be a cell away from `self.cell` (the
         # leg's start): what it touched is not told from there (no wall fix from it); the leg
         # counts its bumps like any move, then is marked blocked (no leg through there again).
         on_leg = nxt is not None and abs(nxt[0] - self.cell[0]) + abs(nxt[1] - self.cell[1]) > 1

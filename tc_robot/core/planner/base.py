@@ -11,8 +11,8 @@ Driving protocol (all planners):
      (bump) is reported with `on_blocked(current_cell, blocked_cell)`; the rest of the action is
      then void and `next_action()` replans.
      The cells listed in `a.cut` are corners not driven through: the robot drives straight to the
-     centres of `a.driven()` (a step is then diagonal, within four covered cells) and reports
-     arrivals at those cells only.
+     centres of `a.driven()` (a step is then a straight leg over covered cells: a diagonal across
+     a 2x2 block, by default) and reports arrivals at those cells only.
 Retreat actions look like travel actions (kind "retreat"): a path back along the cable.
 A travel action may carry `stop_at`: the target cell's centre is out of the cable's reach under the
 margin, so the last step ends at that point inside the cell (a "reach-in") instead of its centre.
@@ -35,8 +35,8 @@ class Action:
     path: tuple[Cell, ...]  # cells in order, current cell excluded, ending at target
     target: Cell
     stop_at: Point | None = None  # metres: where the last step stops short of the centre
-    # Indices into `path` of corner cells the robot does not drive through: it goes diagonally
-    # from the cell before to the cell after, inside a 2x2 block of covered cells.
+    # Indices into `path` of corner cells the robot does not drive through: it goes straight from
+    # the cell before to the cell after, over covered cells (`TCPlanner._corner_cuts`).
     cut: tuple[int, ...] = ()
 
     def driven(self) -> tuple[Cell, ...]:
