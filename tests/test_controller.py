@@ -891,3 +891,21 @@ def test_a_planner_cable_shorter_than_the_reel_takes_the_estimates_way_round_bef
     # In step again: nothing more is done.
     ctl._next_action(1.0)
     assert len([r for r in ctl._records if r[0] == "/planner/event" and r[2]["kind"] == "cable_adopted"]) == 1
+
+
+def test_a_leg_past_a_cut_corner_that_keeps_bumping_is_blocked_and_not_cut_again():
+    # Driving the diagonal (3, 3) -> (4, 4) across four covered cells, the front bumper meets
+    # something where they meet (a chair leg): the second bump blocks the leg, no cell becomes an
+    # obstacle (their centres are free), and no leg crosses that block again.
+    ctl = make_controller()
+    covered_but(ctl, range(0, 6), range(0, 6), lambda c: False)
+    ctl.cell = (3, 3)
+    x0, y0 = ctl.base
+    ctl.localizer.reset((x0 + 3.3 * ctl.D, y0 + 3.3 * ctl.D, math.pi / 4), np.diag([1e-6, 1e-6, 1e-6]))
+    assert ctl.planner._corner_of((3, 3), (4, 4)) is not None
+    blocked = _bumps_blocking(ctl, (4, 4), SensorFrame({7: 0b11}), 2)
+    assert blocked == [0, 1]
+    assert ctl.planner._corner_of((3, 3), (4, 4)) is None
+    assert ctl.planner._corner_of((4, 3), (3, 4)) is None  # nor the block's other diagonal
+    assert ctl.planner._corner_of((4, 4), (5, 5)) is not None  # the next block is not touched
+    assert all(ctl.planner.grid.state(c) == COVERED for c in ((3, 3), (4, 3), (3, 4), (4, 4)))
