@@ -112,7 +112,8 @@ class TCPlanner:
     # A leg spans at most this many cells along each axis. One: the robot stays inside the 2x2
     # block it cuts, so the controller still reads a bump from the cell it left. Longer legs
     # (up to 99) made the bundled worlds 1.519 -> 1.512 in ideal mode, but the full stack over
-    # seeds 0-8 covered 75 of 81 runs fully against 77 (cluttered seed 3 did not come home).
+    # seeds 0-8 covered 75 of 81 runs fully against 77 (cluttered seed 3 did not come home); up
+    # to 2 (1.5145): 5 failures in the first 72 runs.
     leg_span = 1
 
     def __init__(self, base: Point, cell_size: float, cable_length: float, *, margin: float = 0.0):
