@@ -859,11 +859,9 @@ class TCPlanner:
         return shortest_path(start, c, self._covered, edge_ok=self._edge_ok, corner=corner)
 
     def _corner_of(self, a: Cell, c: Cell) -> Cell | None:
-        """The corner to list between diagonal neighbours a and c, if the robot may drive a -> c."""
-        for b in ((c[0], a[1]), (a[0], c[1])):
-            if self._cuttable(a, b, c):
-                return b
-        return None
+        """The corner to list between diagonal neighbours a and c, if the robot may drive a -> c
+        (c may be open: a search reaches open cells only as its goal)."""
+        return (c[0], a[1]) if self._leg_ok(a, c, c) else None
 
     def _best_route(self, c: Cell):
         """(retreat leg, travel path, check) of the shortest acceptable route to c, or None.
@@ -1151,10 +1149,6 @@ class TCPlanner:
             return ()
         pts = (self.cell, *path)
         target = path[-1]
-
-        def cell_ok(q: Cell) -> bool:
-            return self._covered(q) or (q == target and self.grid.state(q) == FREE)
-
         keep: list[int] = []  # indices into pts of the cells driven to
         i = 0
         while i < len(pts) - 1:
@@ -1165,10 +1159,9 @@ class TCPlanner:
                     a, b = pts[i], pts[k]
                     if max(abs(b[0] - a[0]), abs(b[1] - a[1])) > self.leg_span:
                         continue
-                    if a[0] != b[0] and a[1] != b[1] and self._step_ok(a, b):
-                        if straight_leg_ok(a, b, cell_ok, self._edge_ok, self._leg_block_ok):
-                            j = k
-                            break
+                    if a[0] != b[0] and a[1] != b[1] and self._leg_ok(a, b, target):
+                        j = k
+                        break
             keep.append(j)
             i = j
         kept = set(keep)
@@ -1180,22 +1173,17 @@ class TCPlanner:
         chk = check_path(self.cable, self.cell, driven, self._center, limit, clearance, final_limit=final)
         return cut if chk.ok else ()
 
-    def _leg_block_ok(self, block: Cell) -> bool:
-        return block not in self._no_leg
+    def _leg_ok(self, a: Cell, b: Cell, target: Cell) -> bool:
+        """Whether the robot may drive straight from a to b over covered cells (the open target
+        may be one of them): not a pair it was stopped on, nor through a block a leg was stopped
+        in, nor over a virtual boundary (`straight_leg_ok`)."""
 
-    def _cuttable(self, a: Cell, b: Cell, c: Cell) -> bool:
-        if abs(a[0] - c[0]) != 1 or abs(a[1] - c[1]) != 1:
-            return False
-        if (min(a[0], c[0]), min(a[1], c[1])) in self._no_leg:
-            return False
-        d = (a[0] + c[0] - b[0], a[1] + c[1] - b[1])
-        if not (self._covered(a) and self._covered(b) and self._covered(d)):
-            return False
-        if not (self._covered(c) or self.grid.state(c) == FREE):
-            return False
-        if not self._step_ok(a, c):
-            return False
-        return all(self._edge_ok(p, q) for p, q in ((a, b), (b, c), (a, d), (d, c)))
+        def cell_ok(q: Cell) -> bool:
+            return self._covered(q) or (q == target and self.grid.state(q) == FREE)
+
+        return self._step_ok(a, b) and straight_leg_ok(
+            a, b, cell_ok, self._edge_ok, lambda block: block not in self._no_leg
+        )
 
     def adopt_cable(self, points: list[Point]) -> bool:
         """Take the way round the obstacles of `points` (S, wrap corners, robot: a cable the
