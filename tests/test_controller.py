@@ -11,6 +11,7 @@ import pytest
 from tc_robot.config import RunConfig
 from tc_robot.core.calibration import load_calibration
 from tc_robot.core.controller import (
+    CORNER_BOX_SLACK_M,
     CORNER_SIGMA_M,
     DROP_EXCLUDE_M,
     LOST_S,
@@ -335,6 +336,38 @@ def test_a_wrap_corner_prior_moves_to_the_faces_seen_off_the_cell_edges():
     # Two obstacle cells diagonal at the corner: which one the cable bends over is not known.
     ctl.planner.grid.set_state((0, 0), OBSTACLE)
     assert ctl._corner_prior(q)[0] == pytest.approx(q)
+
+
+def test_a_wrap_corner_is_held_behind_the_faces_of_its_obstacle_that_were_seen():
+    # The cable wraps the north-west corner q of obstacle cell (0, -1), south of S: the obstacle
+    # is behind its faces, so once the light bumper has placed them the real corner cannot be
+    # in S's cell (north of the north face) or west of the west face.
+    ctl = make_controller()
+    D, (bx, by) = ctl.D, ctl.base
+    ctl.planner.grid.set_state((0, -1), OBSTACLE)
+    q = (bx - D / 2, by - D / 2)
+    assert ctl._corner_box(q) is None  # no face seen: no bound
+    # From S, looking south: the north face on the cell edge, within its first sighting's tolerance.
+    ctl.cell = (0, 0)
+    ctl.localizer.reset((bx, by, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl._wall_fix(0.0, 3, D / 2, 0.01, "light")
+    tol = ctl._edge_tol[((0, 0), 3)]
+    assert 0.0 < tol <= 0.08
+    box = ctl._corner_box(q)
+    assert box[:3] == (-math.inf, -math.inf, math.inf)
+    assert box[3] == pytest.approx(q[1] + tol + CORNER_BOX_SLACK_M)
+    # From (-1, -1), looking east: the west face seen 8 cm inside the cell (furniture off the
+    # grid) bounds the corner from the west at that sighting, less three of its sigmas.
+    ctl.cell = (-1, -1)
+    ctl.localizer.reset((bx - D, by - D, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl._wall_fix(0.1, 0, D / 2 + 0.08, 0.01, "light")
+    seen, var = ctl._walls[((-1, -1), 0)]
+    box = ctl._corner_box(q)
+    assert box[0] == pytest.approx(q[0] + 0.08 - 3 * math.sqrt(var) - CORNER_BOX_SLACK_M, abs=1e-6)
+    assert box[3] == pytest.approx(q[1] + tol + CORNER_BOX_SLACK_M)
+    # Two obstacle cells at the vertex: which one holds the cable is not known.
+    ctl.planner.grid.set_state((-1, 0), OBSTACLE)
+    assert ctl._corner_box(q) is None
 
 
 def test_a_bump_contact_off_the_cell_edge_moves_the_corner_prior_but_never_fixes_the_pose():
@@ -909,3 +942,33 @@ def test_a_leg_past_a_cut_corner_that_keeps_bumping_is_blocked_and_not_cut_again
     assert ctl.planner._corner_of((4, 3), (3, 4)) is None  # nor the block's other diagonal
     assert ctl.planner._corner_of((4, 4), (5, 5)) is not None  # the next block is not touched
     assert all(ctl.planner.grid.state(c) == COVERED for c in ((3, 3), (4, 3), (3, 4), (4, 4)))
+
+
+@pytest.mark.parametrize("arrived_by_bump", [True, False])
+def test_a_bump_on_from_a_cell_entered_against_something_bars_the_step_not_the_cell(arrived_by_bump):
+    # Driving east into (2, 0), the front bumper stops the robot 3 cm short of the centre: it is
+    # in the cell, against something in the cell's far part. Driving on east, the same thing
+    # stops it again: that bars the step (2, 0) -> (3, 0), and (3, 0) stays open from its other
+    # sides. Without the first bump, a front bump at the same place is the cell ahead.
+    ctl = make_controller()
+    ctl.planner.start()
+    g = ctl.planner.grid
+    for c in ((0, 0), (1, 0)):
+        g.set_state(c, COVERED)
+    for c in ((2, 0), (3, 0), (2, 1), (3, 1)):
+        g.set_state(c, FREE)
+    cx, cy = ctl._centre((2, 0))
+    ctl.localizer.reset((cx - 0.03, cy, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    front = SensorFrame({7: 0b11})
+    if arrived_by_bump:
+        ctl.cell = (1, 0)
+        ctl._path_cells = [(2, 0)]
+        ctl._on_bump(0.0, front)
+        assert ctl.cell == (2, 0) and not [e for e in ctl.planner.events if e.kind == "blocked"]
+    else:
+        ctl._set_cell((2, 0))
+    ctl._path_cells = [(3, 0)]
+    ctl._on_bump(1.0, front)
+    (blocked,) = [e for e in ctl.planner.events if e.kind == "blocked"]
+    assert (blocked.cell, blocked.blocked, blocked.step_only) == ((2, 0), (3, 0), arrived_by_bump)
+    assert (g.state((3, 0)) == OBSTACLE) != arrived_by_bump

@@ -431,3 +431,42 @@ def test_readings_through_a_corner_leave_the_biases_alone():
     loc.track_corners([(0.0, 0.0)], 0.05)
     assert loc.on_payout(x + 0.01, [(0.0, 0.0)], 2.0).accepted
     assert loc.bias[0] != b0
+
+
+def _tied_corner(tie: float) -> Localizer:
+    """2 m out along x, with one corner in the state at (1.0, 0.2) whose x estimate is
+    correlated with the pose's x by `tie` (as payout readings leave them)."""
+    loc = Localizer(PROFILE, CAL, (2.0, 0.0))
+    loc.track_corners([(0.0, 0.0), (1.0, 0.2)], 0.1)
+    i = corner_slice(0).start
+    P = loc._ekf.P.copy()
+    P[0, i] = P[i, 0] = tie * math.sqrt(P[0, 0] * P[i, i])
+    loc._ekf.set_state(loc._ekf.x, P)
+    return loc
+
+
+def test_a_corner_outside_where_it_can_be_is_held_there_and_the_pose_moves_with_it():
+    loc = _tied_corner(0.5)
+    i = corner_slice(0).start
+    x0, P0 = loc._ekf.x.copy(), loc._ekf.P.copy()
+    # Inside its box, or with no box: nothing moves.
+    assert loc.keep_corners_within([(0.9, 0.1, 1.1, 0.3)]) == 0
+    assert loc.keep_corners_within([None]) == 0
+    assert np.array_equal(loc._ekf.x, x0)
+    # 1 cm west of its box: the corner goes on the bound, and the pose with it by their
+    # correlation (as a perfect reading of the corner's x would move it); the covariance stays.
+    assert loc.keep_corners_within([(1.01, -math.inf, math.inf, math.inf)]) == 1
+    x = loc._ekf.x
+    assert x[i] == pytest.approx(1.01) and x[i + 1] == pytest.approx(0.2)
+    assert x[0] - x0[0] == pytest.approx(P0[0, i] / P0[i, i] * 0.01) and x[0] > x0[0]
+    assert np.array_equal(loc._ekf.P, P0)
+
+
+def test_a_corner_held_far_from_where_a_reading_put_it_does_not_throw_the_pose():
+    # 60 cm outside its box (a reading no pose explains put it there): moving the pose by the
+    # correlation would be a jump of 5 of its sigmas. Only the corner moves.
+    loc = _tied_corner(0.9)
+    x0 = loc._ekf.x.copy()
+    assert loc.keep_corners_within([(1.6, 0.1, 1.8, 0.3)]) == 1
+    assert loc._ekf.x[corner_slice(0).start] == pytest.approx(1.6)
+    assert np.array_equal(loc._ekf.x[:3], x0[:3])

@@ -31,10 +31,10 @@ def _sensing(world):
     return sense
 
 
-def _drive(world, bumps_on):
+def _drive(world, bumps_on, step_only=False):
     """The planner on `world` with perfect motion and sensing, except that a step for which
-    `bumps_on(planner, here, cell, action)` is true bumps (on_blocked) instead of arriving.
-    Returns (planner, where the robot ended, how many bumps)."""
+    `bumps_on(planner, here, cell, action)` is true bumps (on_blocked, with `step_only`) instead
+    of arriving. Returns (planner, where the robot ended, how many bumps)."""
     sense = _sensing(world)
     p = make_planner("tc", world.base, world.cell_size, world.cable_length)
     p.start()
@@ -47,7 +47,7 @@ def _drive(world, bumps_on):
         for c in act.driven():
             if bumps_on(p, here, c, act):
                 bumps += 1
-                p.on_blocked(here, c)
+                p.on_blocked(here, c, step_only=step_only)
                 break
             here = c
             p.on_arrival(c, sense(c))
@@ -626,3 +626,22 @@ def test_a_leg_stopped_where_four_covered_cells_meet_is_not_driven_again():
     assert stopped and bumps == 1 and not later
     assert here == (0, 0) and p.events[-1].kind == "done"
     assert len(set(p.grid.cells_with(COVERED))) == int(np.sum(world.free_cells()))
+
+
+@pytest.mark.parametrize("step_only", [True, False])
+def test_a_step_barred_leaves_the_cell_beyond_to_be_covered_from_another_side(step_only):
+    # Every step from (2, 1) into (2, 2) bumps (something in the far part of (2, 1)). Reported
+    # as the step only, the step is never tried again and (2, 2) is covered from elsewhere; as
+    # the cell, (2, 2) is an obstacle and is never covered.
+    world = load_world("small-room")
+    step = ((2, 1), (2, 2))
+
+    def bumps_on(p, here, c, act):
+        return (here, c) == step
+
+    p, here, bumps = _drive(world, bumps_on, step_only)
+    assert bumps == 1 and here == (0, 0) and p.next_action() is None
+    blocked = [e for e in p.events if e.kind == "blocked"]
+    assert [(e.cell, e.blocked, e.step_only) for e in blocked] == [(*step, step_only)]
+    assert (p.grid.state((2, 2)) == COVERED) == step_only
+    assert (p.grid.state((2, 2)) == OBSTACLE) != step_only

@@ -78,6 +78,7 @@ GRID_PERIOD_S = 1.0
 POSE_PERIOD_S = 0.1  # /ekf/state and /odom at 10 Hz; /ekf/pose every frame
 CORNER_SIGMA_M = 0.10  # how far a wrap corner may be from the obstacle cell's corner
 CORNER_FACE_SIGMA_M = 0.04  # ... and from the faces of its cell seen off the cell edges
+CORNER_BOX_SLACK_M = 0.01  # how far past a face seen a corner may be held (beyond the sighting's own)
 CONTACT_SIGMA_M = 0.03  # a bump's contact point along the way it drove (the bumper arc)
 PAYOUT_HOLD_S = 10.0  # a move held at L this long: stop (the plan and the reel disagree)
 PAYOUT_RISE_M = 0.005  # near L, a payout this much above its least since: the motion pays out
@@ -193,8 +194,12 @@ class Controller:
         self._fused_at: tuple[float, float, float, float] | None = None
         self._vel = (0.0, 0.0, 0.0)  # from odometry: to bring the pose to a reel reading's time
         self._bump_held = False  # the bumper has not released since the last bump was handled
+        # (cell, direction it was entered in) when a bump short of its centre counted as arrival.
+        self._bumped_in: tuple[Cell, Cell] | None = None
         # Where each wall face met so far lies along its normal, with its variance (0: on its edge).
         self._walls: dict[tuple[Cell, int], tuple[float, float]] = {}
+        # How far from its cell edge a wall taken as on the edge may really be (its first sighting).
+        self._edge_tol: dict[tuple[Cell, int], float] = {}
         self._wall_gated: dict[tuple[Cell, int], float] = {}  # the last gated fix's innovation
         self._pinned_in: Cell | None = None  # the cell where a back-off last timed out
         self._stops: dict[Cell, Point] = {}  # reach-in cells: where the robot stands in them
@@ -768,6 +773,8 @@ class Controller:
         return True
 
     def _set_cell(self, c: Cell) -> None:
+        if self._bumped_in is not None and self._bumped_in[0] != c:
+            self._bumped_in = None
         self.cell = c
         self.trail.visit(c)
 
@@ -1041,7 +1048,9 @@ class Controller:
             # in the cell; back off a little and carry on as if it had stopped on the centre.
             self._log(t, 2, f"bump on arrival in {nxt}: treated as arrived")
             self._path_cells.pop(0)
+            came = (nxt[0] - self.cell[0], nxt[1] - self.cell[1])
             self._set_cell(nxt)
+            self._bumped_in = (nxt, came)
             if self._path_cells:
                 self.planner.on_arrival(nxt, {})
                 self._planner_events(t)
@@ -1091,7 +1100,11 @@ class Controller:
                 a = th + {"front": 0.0, "front_left": 0.87, "front_right": -0.87}[side]  # ±50°
                 along = self._body_radius * (NEIGHBOURS[k][0] * math.cos(a) + NEIGHBOURS[k][1] * math.sin(a))
                 self._note_contact(k, along, CONTACT_SIGMA_M)
-            self.planner.on_blocked(self.cell, nxt)
+            # On from a cell it was stopped in short of the centre, the same way: that was
+            # something in this cell's far part, and it is what stops the robot again. The step
+            # is barred; the cell beyond is not known to be blocked (it may be open from its other
+            # sides: lab-map seeds 9-17 lost cell (9, 5) so in seven of nine runs).
+            self.planner.on_blocked(self.cell, nxt, step_only=self._bumped_in == (self.cell, step))
             self._planner_events(t)
         else:
             self._log(t, 3, f"{side} bump near {hit} moving from {self.cell}: recovering, then retrying")
@@ -1295,6 +1308,8 @@ class Controller:
                 pts = pts[:-1]
                 dz, _ = self._measurement_lead(t, pts[-1])  # (no bearing through a corner: below)
         res = loc.on_payout(payout - dz, pts, t, extra_var=var_p, via_corner=via)
+        # The corners as estimated stay behind the faces of their obstacles seen so far.
+        loc.keep_corners_within([self._corner_box(q) for q in self.cable.corners()[1:]])
         # The bearing only while the cable runs straight from S, the one point known exactly.
         # Through a wrap corner the reference direction is the corner's estimate (off the grid up
         # to a cell from the real one) or a guess that the cable has not wrapped yet; either
@@ -1311,6 +1326,35 @@ class Controller:
             self._corner_reseeds = loc.corner_reseeds
             self._log(t, 2, "the cable's wrap corner is not where the map puts it: re-seeded")
         return self._check_lost(t, res.innovation)
+
+    def _corner_box(self, q: Point) -> tuple[float, float, float, float] | None:
+        """Where the real corner at model corner q (a grid vertex by one obstacle cell B) can be:
+        behind each face of B on q's sides that the light bumper has placed, since the obstacle
+        is there. Each bound has the face's own slack (three sigmas of its sighting, or for a
+        wall taken as on its cell edge the tolerance that decided it) and a centimetre. None: no
+        such face seen, or q is not by exactly one obstacle cell."""
+        D, (bx, by) = self.D, self.base
+        iw, js = round((q[0] - bx) / D - 0.5), round((q[1] - by) / D - 0.5)  # the cell SW of q
+        around = [(iw + a, js + b) for a in (0, 1) for b in (0, 1)]
+        blocked = [c for c in around if self.planner.grid.state(c) == OBSTACLE]
+        if len(blocked) != 1:
+            return None
+        B = blocked[0]
+        box = [-math.inf, -math.inf, math.inf, math.inf]
+        for axis in (0, 1):
+            side = 1 if (B[axis] == (iw, js)[axis]) else -1  # q is on B's +side (1) or -side (-1)
+            step = (side, 0) if axis == 0 else (0, side)
+            key = ((B[0] + step[0], B[1] + step[1]), NEIGHBOURS.index((-step[0], -step[1])))
+            face = self._walls.get(key)  # seen from the cell beside B on q's side, looking at B
+            if face is None:
+                continue
+            slack = self._edge_tol.get(key, 3.0 * math.sqrt(face[1])) + CORNER_BOX_SLACK_M
+            # face[0] is the face's coordinate along the look direction -step.
+            if side > 0:
+                box[2 + axis] = -face[0] + slack
+            else:
+                box[axis] = face[0] - slack
+        return None if all(math.isinf(v) for v in box) else (box[0], box[1], box[2], box[3])
 
     def _corner_prior(self, q: Point) -> tuple[np.ndarray, np.ndarray]:
         """Where the real obstacle's corner is likely to be, for the model's wrap corner q.
@@ -1577,8 +1621,10 @@ class Controller:
         if place is None:
             cx, cy = self._centre(self.cell)
             edge = dx * (cx + dx * self.D / 2) if dx else dy * (cy + dy * self.D / 2)
-            if abs(seen - edge) <= min(WALL_FIX_MAX_M, max(3.0 * math.sqrt(var_seen), WALL_EDGE_TOL_M)):
+            tol = min(WALL_FIX_MAX_M, max(3.0 * math.sqrt(var_seen), WALL_EDGE_TOL_M))
+            if abs(seen - edge) <= tol:
                 place = (edge, 0.0)
+                self._edge_tol[wall] = tol
             else:
                 self._walls[wall] = (seen, var_seen)
                 self._emit_wall(t, source, k, False, edge - seen, None)

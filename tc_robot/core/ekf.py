@@ -52,6 +52,7 @@ from tc_robot.core.oi import odometry as oi_odometry
 Point = tuple[float, float]
 # A model corner → where the real one is thought to be: mean (2,) and covariance (2, 2).
 CornerPrior = Callable[[Point], tuple[np.ndarray, np.ndarray]]
+Box = tuple[float, float, float, float]  # x0, y0, x1, y1
 
 PKT_DISTANCE, PKT_ANGLE, PKT_LEFT_ENC, PKT_RIGHT_ENC = 19, 20, 43, 44
 
@@ -81,6 +82,8 @@ CORNER_RESEED_AFTER = 10
 CORNER_RESEED_SIGMA_M = 0.25
 # What a corner learnt on an earlier wrap loses when the cable lets go of it (σ added each axis).
 CORNER_RELEARN_M = 0.03
+# How far (squared sigmas of the pose) a corner held in its box may move the pose with it.
+CLAMP_POSE_NIS = 9.0
 
 # Below this range from the last corner the payout/bearing Jacobians blow up (the cone tip of
 # |p - c|): skip such updates rather than fuse a linearisation that is wrong.
@@ -300,6 +303,43 @@ class Localizer:
             cx, cy = x[corner_slice(j)]
             pts.append((float(cx), float(cy)))
         return pts, 0.0
+
+    def keep_corners_within(self, boxes: Sequence[Box | None]) -> int:
+        """Hold each tracked corner (in the cable's order) inside its box (x0, y0, x1, y1; sides
+        may be infinite; None: no bound), where the real corner can be.
+
+        The payout sees a corner only through the lengths either side of it: with a short leg
+        from S, a corner can slide along the cable into free floor while the pose bends to fit
+        (measured, random corridors 174: a corner 0.24 m from its cell corner, inside S's own
+        cell, then one reading moved the pose 3.7 cm the wrong way and the robot wedged itself).
+        A coordinate outside its box is set on the bound as a perfect measurement of it would
+        set it (the estimate projection of constrained Kalman filtering): the pose moves with it
+        through their correlation, unless that move is beyond 3 sigmas of the pose (the corner
+        got there on a reading that no pose explains; carrying it over would throw the pose),
+        and then only the corner moves. The covariance stays. Returns how many coordinates moved.
+        """
+        x, P = self._ekf.x.copy(), self._ekf.P
+        moved = 0
+        for j in range(len(self._corners)):
+            sl = corner_slice(j)
+            box = boxes[j] if j < len(boxes) else None
+            if box is None:
+                continue
+            for axis, (lo, hi) in enumerate(((box[0], box[2]), (box[1], box[3]))):
+                i = sl.start + axis
+                v = float(x[i])
+                b = min(max(v, lo), hi)
+                if b == v or P[i, i] <= 0.0:
+                    continue
+                dx = P[:, i] / P[i, i] * (b - v)
+                dp = dx[:2]
+                if float(dp @ np.linalg.solve(P[:2, :2], dp)) <= CLAMP_POSE_NIS:
+                    x = x + dx
+                x[i] = b
+                moved += 1
+        if moved:
+            self._ekf.set_state(x, P)
+        return moved
 
     @property
     def corner_estimate(self) -> tuple[Point, np.ndarray] | None:

@@ -9,7 +9,8 @@ Driving protocol (all planners):
      the sensed 4-neighbour states at the target (FREE or OBSTACLE; missing ones stay unknown).
      Intermediate cells may also carry neighbours (used if given). A failed move into a cell
      (bump) is reported with `on_blocked(current_cell, blocked_cell)`; the rest of the action is
-     then void and `next_action()` replans.
+     then void and `next_action()` replans. With `step_only=True` only that step is barred (what
+     stopped the robot is in its own cell's far part), and the cell stays open from other sides.
      The cells listed in `a.cut` are corners not driven through: the robot drives straight to the
      centres of `a.driven()` (a step is then a straight leg over covered cells: a diagonal across
      a 2x2 block, by default) and reports arrivals at those cells only.
@@ -65,7 +66,7 @@ class Planner(Protocol):
 
     def on_arrival(self, cell: Cell, neighbours: dict[Cell, int]) -> list: ...
 
-    def on_blocked(self, cell: Cell, blocked_cell: Cell) -> list: ...
+    def on_blocked(self, cell: Cell, blocked_cell: Cell, *, step_only: bool = False) -> list: ...
 
     def cable_points(self) -> list[Point]: ...
 

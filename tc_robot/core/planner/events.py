@@ -137,6 +137,7 @@ class ReachableAgain(_EventBase):
 class Blocked(_EventBase):
     cell: Cell
     blocked: Cell
+    step_only: bool = False  # only the step cell -> blocked is barred, not the cell itself
     kind: str = field(default="blocked", init=False)
 
 

@@ -219,14 +219,18 @@ class TCPlanner:
             self._update(cell, new_free, newly)
         return self.events[mark:]
 
-    def on_blocked(self, cell: Cell, blocked_cell: Cell) -> list:
+    def on_blocked(self, cell: Cell, blocked_cell: Cell, *, step_only: bool = False) -> list:
         mark = len(self.events)
         self._advance_to((int(cell[0]), int(cell[1])))
         b = (int(blocked_cell[0]), int(blocked_cell[1]))
-        self._emit(ev.Blocked(self.cell, b))
+        self._emit(ev.Blocked(self.cell, b, step_only))
         self.plan = []
         self.commit = None
-        if abs(b[0] - self.cell[0]) + abs(b[1] - self.cell[1]) != 1:
+        if step_only and abs(b[0] - self.cell[0]) + abs(b[1] - self.cell[1]) == 1:
+            # What stopped the robot is on the way from here, not known to be in b (something in
+            # the far part of this cell): no step here -> b again, b stays open from its other sides.
+            self._no_way.add((min(self.cell, b), max(self.cell, b)))
+        elif abs(b[0] - self.cell[0]) + abs(b[1] - self.cell[1]) != 1:
             # Stopped on a straight leg past cut corners: something the covered cells do not show
             # (a chair leg where four cells meet). No leg crosses those blocks again; the cells
             # stay as they are, and the way on is replanned (in axis steps there).
