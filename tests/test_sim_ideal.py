@@ -85,3 +85,16 @@ def test_bench_coverage_on_random_worlds_compares_tc_with_greedy(capsys):
     tc = sum(run_ideal(w, "tc").report["ratio"] for w in worlds) / 3
     assert summary["random_worlds"] == 3 and summary["random_tc_failures"] == 0
     assert summary["random_tc_mean_ratio"] == round(tc, 4)
+
+
+def test_bench_fullstack_runs_the_seeds_asked_for_and_counts_the_runs_that_pass(capsys):
+    args = ["bench", "fullstack", "--worlds", "small-room", "--seeds", "1", "--first-seed", "3", "--no-log"]
+    assert main(args) == 0
+    out = capsys.readouterr().out.strip().splitlines()
+    (row,) = [line for line in out if line.startswith("small-room")]
+    assert row.split()[1] == "3"  # the seed run is the first one asked for
+    summary = json.loads(out[-1])
+    assert summary["runs"] == 1
+    ok = summary["min_coverage"] >= 0.995 and summary["all_returned"]
+    ok = ok and summary["cable_crossings"] == 0 and summary["over_tension_events"] == 0
+    assert summary["passed"] == int(ok)

@@ -2,7 +2,9 @@
 
 Each run is the real core (codec, EKF, tracker, planner, motion, safety) fed through the in-memory
 transport on a virtual clock, with the emulator's realistic noise, and the flight recorder
-writing a real MCAP file; the referee judges it. Prints a table and, last, one JSON object.
+writing a real MCAP file; the referee judges it. Prints a table and, last, one JSON object
+(`passed`: runs at 99.5 % or more, home, with no crossing or over-tension). `--seeds 9
+--first-seed 9` is the sweep of seeds 9-17 the README reports.
 """
 
 from __future__ import annotations
@@ -18,9 +20,20 @@ from pathlib import Path
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--worlds", default="", help="comma-separated (default: every bundled world)")
     p.add_argument("--seeds", type=int, default=2, help="seeds per world (default 2)")
+    p.add_argument("--first-seed", type=int, default=0, help="the first of them (default 0)")
     p.add_argument("--profile", default="create2")
     p.add_argument("--noise", choices=("none", "realistic"), default="realistic")
     p.add_argument("--no-log", action="store_true", help="do not record MCAP (measures the core alone)")
+
+
+def _passed(r: dict) -> bool:
+    """A run as the targets want it: 99.5 % covered, home, no crossing, no over-tension."""
+    return (
+        r["coverage"] >= 0.995
+        and r["returned_to_base"]
+        and r["cable_crossings"] == 0
+        and r["over_tension_events"] == 0
+    )
 
 
 def run(args: argparse.Namespace) -> int:
@@ -39,7 +52,7 @@ def run(args: argparse.Namespace) -> int:
     )
     for name in names:
         world = load_world(name)
-        for seed in range(args.seeds):
+        for seed in range(args.first_seed, args.first_seed + args.seeds):
             rec = (
                 None
                 if args.no_log
@@ -64,6 +77,7 @@ def run(args: argparse.Namespace) -> int:
             )
     summary = {
         "runs": len(rows),
+        "passed": sum(_passed(r) for r in rows),
         "min_coverage": round(min(r["coverage"] for r in rows), 4),
         "cable_crossings": sum(r["cable_crossings"] for r in rows),
         "over_tension_events": sum(r["over_tension_events"] for r in rows),
