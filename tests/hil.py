@@ -33,6 +33,7 @@ from tc_robot.core.controller import stop_commands
 from tc_robot.core.oi import commands as C
 from tc_robot.shell.logread import MAGIC as MCAP_MAGIC
 from tc_robot.shell.logread import LogMessage, read_log
+from tc_robot.shell.logread import _decode as decode_payload  # the log reader's own decoding
 
 TESTS = Path(__file__).resolve().parent
 TINY_ROOM = TESTS / "data" / "tiny-room.toml"
@@ -339,7 +340,7 @@ class LogTail:
     def __init__(self, path: Path) -> None:
         self.path = path
         self.offset = 0
-        self.channels: dict[int, str] = {}
+        self.channels: dict[int, Channel] = {}
 
     def new_messages(self, topics: Iterable[str]) -> list[LogMessage]:
         wanted = set(topics)
@@ -363,9 +364,11 @@ class LogTail:
         try:
             for rec in StreamReader(io.BytesIO(data[start:end]), skip_magic=True).records:
                 if isinstance(rec, Channel):
-                    self.channels[rec.id] = rec.topic
-                elif isinstance(rec, Message) and self.channels.get(rec.channel_id) in wanted:
-                    out.append(LogMessage(self.channels[rec.channel_id], rec.log_time, json.loads(rec.data)))
+                    self.channels[rec.id] = rec
+                elif isinstance(rec, Message) and rec.channel_id in self.channels:
+                    ch = self.channels[rec.channel_id]
+                    if ch.topic in wanted:
+                        out.append(LogMessage(ch.topic, rec.log_time, decode_payload(ch, rec.data)))
         except EndOfFile:
             pass  # the end of the complete records read: the reader wants one more opcode
         return out

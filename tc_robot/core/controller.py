@@ -1327,12 +1327,11 @@ class Controller:
             self._log(t, 2, "the cable's wrap corner is not where the map puts it: re-seeded")
         return self._check_lost(t, res.innovation)
 
-    def _corner_box(self, q: Point) -> tuple[float, float, float, float] | None:
-        """Where the real corner at model corner q (a grid vertex by one obstacle cell B) can be:
-        behind each face of B on q's sides that the light bumper has placed, since the obstacle
-        is there. Each bound has the face's own slack (three sigmas of its sighting, or for a
-        wall taken as on its cell edge the tolerance that decided it) and a centimetre. None: no
-        such face seen, or q is not by exactly one obstacle cell."""
+    def _corner_faces(self, q: Point) -> tuple[Cell, list[tuple[int, int, tuple[Cell, int]]]] | None:
+        """For model wrap corner q (a grid vertex): the one obstacle cell B beside it, and for each
+        axis (axis, side, wall key): q on B's +side (1) or -side (-1) along that axis, and the key
+        of B's face on q's side as seen from the cell beside it. None if q is not by exactly one
+        obstacle cell (which of them holds the cable is not known)."""
         D, (bx, by) = self.D, self.base
         iw, js = round((q[0] - bx) / D - 0.5), round((q[1] - by) / D - 0.5)  # the cell SW of q
         around = [(iw + a, js + b) for a in (0, 1) for b in (0, 1)]
@@ -1340,20 +1339,34 @@ class Controller:
         if len(blocked) != 1:
             return None
         B = blocked[0]
-        box = [-math.inf, -math.inf, math.inf, math.inf]
+        faces = []
         for axis in (0, 1):
-            side = 1 if (B[axis] == (iw, js)[axis]) else -1  # q is on B's +side (1) or -side (-1)
+            side = 1 if (B[axis] == (iw, js)[axis]) else -1
             step = (side, 0) if axis == 0 else (0, side)
-            key = ((B[0] + step[0], B[1] + step[1]), NEIGHBOURS.index((-step[0], -step[1])))
-            face = self._walls.get(key)  # seen from the cell beside B on q's side, looking at B
+            seer = (B[0] + step[0], B[1] + step[1])
+            faces.append((axis, side, (seer, NEIGHBOURS.index((-step[0], -step[1])))))
+        return B, faces
+
+    def _corner_box(self, q: Point) -> tuple[float, float, float, float] | None:
+        """Where the real corner at model corner q can be: behind each face of its obstacle cell
+        on q's sides that the light bumper has placed, since the obstacle is there. Each bound has
+        the face's own slack (three sigmas of its sighting, or for a wall taken as on its cell
+        edge the tolerance that decided it) and a centimetre. None: no such face seen, or q is not
+        by exactly one obstacle cell."""
+        found = self._corner_faces(q)
+        if found is None:
+            return None
+        box = [-math.inf, -math.inf, math.inf, math.inf]
+        for axis, side, key in found[1]:
+            face = self._walls.get(key)
             if face is None:
                 continue
+            seen = -side * face[0]  # the face's coordinate (face[0] is along the look direction)
             slack = self._edge_tol.get(key, 3.0 * math.sqrt(face[1])) + CORNER_BOX_SLACK_M
-            # face[0] is the face's coordinate along the look direction -step.
             if side > 0:
-                box[2 + axis] = -face[0] + slack
+                box[2 + axis] = seen + slack
             else:
-                box[axis] = face[0] - slack
+                box[axis] = seen - slack
         return None if all(math.isinf(v) for v in box) else (box[0], box[1], box[2], box[3])
 
     def _corner_prior(self, q: Point) -> tuple[np.ndarray, np.ndarray]:
@@ -1366,25 +1379,18 @@ class Controller:
         """
         mean = np.array([float(q[0]), float(q[1])])
         var = np.full(2, CORNER_SIGMA_M**2)
-        D, (bx, by) = self.D, self.base
-        iw, js = round((q[0] - bx) / D - 0.5), round((q[1] - by) / D - 0.5)  # the cell SW of q
-        around = [(iw + a, js + b) for a in (0, 1) for b in (0, 1)]
-        blocked = [c for c in around if self.planner.grid.state(c) == OBSTACLE]
-        if len(blocked) != 1:
+        found = self._corner_faces(q)
+        if found is None:
             return mean, np.diag(var)
-        B = blocked[0]
-        for axis in (0, 1):
-            side = 1 if (B[axis] == (iw, js)[axis]) else -1  # q is on B's +side (1) or -side (-1)
-            step = (side, 0) if axis == 0 else (0, side)
-            seer = (B[0] + step[0], B[1] + step[1])  # the cell beside B on q's side
-            look = NEIGHBOURS.index((-step[0], -step[1]))
-            face = self._walls.get((seer, look)) or self._contacts.get((seer, look))
+        B, faces = found
+        for axis, side, key in faces:
+            face = self._walls.get(key) or self._contacts.get(key)
             if face is None or face[1] <= 0.0:
                 continue
             # The face's coordinate along the look direction, kept within B; one that agrees with
             # the cell edge within its uncertainty says nothing new.
             lo = self._cell_lo(B)[axis]
-            seen = min(max(-side * face[0], lo), lo + D)
+            seen = min(max(-side * face[0], lo), lo + self.D)
             if abs(seen - q[axis]) <= 2.0 * math.sqrt(face[1]):
                 continue
             mean[axis] = seen

@@ -226,11 +226,12 @@ class TCPlanner:
         self._emit(ev.Blocked(self.cell, b, step_only))
         self.plan = []
         self.commit = None
-        if step_only and abs(b[0] - self.cell[0]) + abs(b[1] - self.cell[1]) == 1:
+        adjacent = abs(b[0] - self.cell[0]) + abs(b[1] - self.cell[1]) == 1
+        if step_only and adjacent:
             # What stopped the robot is on the way from here, not known to be in b (something in
             # the far part of this cell): no step here -> b again, b stays open from its other sides.
             self._no_way.add((min(self.cell, b), max(self.cell, b)))
-        elif abs(b[0] - self.cell[0]) + abs(b[1] - self.cell[1]) != 1:
+        elif not adjacent:
             # Stopped on a straight leg past cut corners: something the covered cells do not show
             # (a chair leg where four cells meet). No leg crosses those blocks again; the cells
             # stay as they are, and the way on is replanned (in axis steps there).
@@ -1106,7 +1107,7 @@ class TCPlanner:
     def _travel(self, c: Cell, path: tuple[Cell, ...], chk) -> Action:
         stop = self._stop_point(path) if chk.final_length > self.limit + 1e-9 else None
         # A reach-in stop is placed on the last axis step: that corner stays.
-        cut = self._corner_cuts(path[:-1] if stop is not None else path, path, self.limit, self.clearance)
+        cut, _ = self._corner_cuts(path[:-1] if stop is not None else path, path, self.limit, self.clearance)
         act = Action("travel", path, c, stop_at=stop, cut=cut)
         driven = act.driven()
         self._emit(ev.Extract(c, self.grid.vbar(c), self.label.get(c, -1)))
@@ -1120,8 +1121,10 @@ class TCPlanner:
 
     def _retreat(self, path: tuple[Cell, ...], reason: str) -> Action:
         self._stop = None
-        act = Action("retreat", path, path[-1], cut=self._corner_cuts(path, path, math.inf, 0.0))
-        chk = check_path(self.cable, self.cell, act.driven(), self._center, math.inf)
+        cut, chk = self._corner_cuts(path, path, math.inf, 0.0)
+        act = Action("retreat", path, path[-1], cut=cut)
+        if chk is None:  # nothing cut: the path as it is
+            chk = check_path(self.cable, self.cell, path, self._center, math.inf)
         self._emit(ev.Retreat(path[-1], reason, path, chk.final_length, act.cut))
         if reason == "saddle_line":
             self._pending_cells.clear()
@@ -1139,7 +1142,7 @@ class TCPlanner:
 
     def _corner_cuts(
         self, head: tuple[Cell, ...], path: tuple[Cell, ...], limit: float, clearance: float
-    ) -> tuple[int, ...]:
+    ) -> tuple[tuple[int, ...], Check | None]:
         """Indices of the cells of `head` (a leading part of `path`) the robot may drive past:
         from each cell driven to, a straight leg (up to `leg_span`) to the farthest cell of the
         path it can reach over covered floor (`straight_leg_ok`: the sweep of steps between
@@ -1148,9 +1151,10 @@ class TCPlanner:
         2 D (bundled worlds l/nD 1.554 -> 1.519, 160 random worlds 1.437 -> 1.413). Not over a
         step the robot was stopped on, a block a leg was stopped in, or a virtual boundary; and
         only if the driven polyline passes the same cable check (crossing, clearance, limit) as
-        the path, else none (the path itself passed it)."""
+        the path, else none (the path itself passed it). With them, that check of the driven
+        cells (None if none are cut)."""
         if not self.corner_cuts or len(head) < 2:
-            return ()
+            return (), None
         pts = (self.cell, *path)
         target = path[-1]
         keep: list[int] = []  # indices into pts of the cells driven to
@@ -1171,11 +1175,11 @@ class TCPlanner:
         kept = set(keep)
         cut = tuple(k - 1 for k in range(1, len(pts)) if k not in kept)
         if not cut:
-            return ()
+            return (), None
         driven = [pts[k] for k in keep]
         final = self.reach if limit != math.inf and self.grid.vbar(target) > self.limit + 1e-9 else None
         chk = check_path(self.cable, self.cell, driven, self._center, limit, clearance, final_limit=final)
-        return cut if chk.ok else ()
+        return (cut, chk) if chk.ok else ((), None)
 
     def _leg_ok(self, a: Cell, b: Cell, target: Cell) -> bool:
         """Whether the robot may drive straight from a to b over covered cells (the open target
