@@ -21,6 +21,7 @@ COMMANDS: dict[str, tuple[str, str]] = {
     "estop": ("tc_robot.commands.estop", "stop the wheels and leave the robot in Passive"),
     "replay": ("tc_robot.commands.replay", "replay a flight-recorder log through the core"),
     "report": ("tc_robot.commands.report", "draw a run from its flight-recorder log"),
+    "watch": ("tc_robot.commands.watch", "follow a run's flight log while the daemon writes it"),
     "calibrate": ("tc_robot.commands.calibrate", "fit a calibration from a logged calibration run"),
 }
 

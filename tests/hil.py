@@ -13,7 +13,6 @@ time it sent a signal with the times in the log.
 from __future__ import annotations
 
 import base64
-import io
 import json
 import os
 import re
@@ -25,15 +24,9 @@ from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
 
-from mcap.exceptions import EndOfFile
-from mcap.records import Channel, Message
-from mcap.stream_reader import StreamReader
-
 from tc_robot.core.controller import stop_commands
 from tc_robot.core.oi import commands as C
-from tc_robot.shell.logread import MAGIC as MCAP_MAGIC
-from tc_robot.shell.logread import LogMessage, read_log
-from tc_robot.shell.logread import _decode as decode_payload  # the log reader's own decoding
+from tc_robot.shell.logread import LogFollower, LogMessage, read_log
 
 TESTS = Path(__file__).resolve().parent
 TINY_ROOM = TESTS / "data" / "tiny-room.toml"
@@ -331,54 +324,11 @@ def find_log(log_dir: Path) -> Path:
     return logs[0]
 
 
-class LogTail:
-    """A live flight log read a piece at a time: each call parses only the complete top-level
-    records (opcode, u64 length, body) written since the last call, so polling costs what the
-    daemon wrote since, not the whole growing file again (a full re-read takes long enough under
-    load for a short run to end between two polls)."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-        self.offset = 0
-        self.channels: dict[int, Channel] = {}
-
-    def new_messages(self, topics: Iterable[str]) -> list[LogMessage]:
-        wanted = set(topics)
-        try:
-            with open(self.path, "rb") as f:
-                f.seek(self.offset)
-                data = f.read()
-        except FileNotFoundError:
-            return []
-        start = len(MCAP_MAGIC) if self.offset == 0 else 0
-        if len(data) < start:
-            return []
-        end = start
-        while end + 9 <= len(data):
-            n = int.from_bytes(data[end + 1 : end + 9], "little")
-            if end + 9 + n > len(data):
-                break  # the record is still being written
-            end += 9 + n
-        self.offset += end
-        out = []
-        try:
-            for rec in StreamReader(io.BytesIO(data[start:end]), skip_magic=True).records:
-                if isinstance(rec, Channel):
-                    self.channels[rec.id] = rec
-                elif isinstance(rec, Message) and rec.channel_id in self.channels:
-                    ch = self.channels[rec.channel_id]
-                    if ch.topic in wanted:
-                        out.append(LogMessage(ch.topic, rec.log_time, decode_payload(ch, rec.data)))
-        except EndOfFile:
-            pass  # the end of the complete records read: the reader wants one more opcode
-        return out
-
-
 def wait_driving(log: Path, proc: Proc, timeout: float = 30.0, min_mm_s: int = 100) -> tuple[int, int]:
     """Follow the daemon's live flight log (it is flushed every timer tick) until its latest wheel
     command drives both wheels forward at min_mm_s or more; returns that command's speeds."""
     deadline = time.monotonic() + timeout
-    tail = LogTail(log)
+    tail = LogFollower(log)
     w = None
     while True:
         if not proc.running():
@@ -386,7 +336,7 @@ def wait_driving(log: Path, proc: Proc, timeout: float = 30.0, min_mm_s: int = 1
                 f"{proc.name} exited ({proc.returncode}) before driving (last command {w})\n"
                 f"{proc.stderr_tail()}"
             )
-        for m in tail.new_messages(["/oi/tx"]):
+        for m in tail.poll(["/oi/tx"]):
             w = drive_direct_speeds(raw(m)) or w
         if w is not None and min(w) >= min_mm_s:
             return w

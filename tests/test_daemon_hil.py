@@ -207,3 +207,31 @@ def test_run_emulator_in_one_process(tmp_path):
     assert is_finished(log)
     topics = {m.topic for m in read_log(log, ["/truth/pose", "/referee"])}
     assert topics == {"/truth/pose", "/referee"}
+
+
+def test_watch_follows_the_live_log_and_ends_with_the_run(procs, tmp_path):
+    """`tc-robot watch DIR`, started before the daemon, finds its log, follows it while it grows
+    and ends by itself when the daemon finishes it, having printed the run's progress."""
+    log_dir = tmp_path / "logs"
+    log_dir.mkdir()
+    args = [*hil.CLI, "watch", log_dir, "--every", "2", "--timeout", "150"]
+    watch = procs.add(hil.Proc("watch", args, tmp_path))
+    emu = procs.emulator()
+    run = procs.daemon(emu, log_dir=log_dir)
+    log = run.log_path()
+    assert run.wait(timeout=150) == 0, run.stderr_tail()
+    assert watch.wait(timeout=30) == 0, watch.stderr_tail()
+    emu.stop()
+    out = watch.stdout.splitlines()
+    assert out[0] == f"following {log}"
+    assert out[-1] == f"{log}: finished"
+    status = [ln for ln in out if "  status  " in ln]
+    # Progress while the run went on (a line every 2 s of the run's clock), then the last one.
+    assert len(status) >= 5
+    assert re.search(r"status  done\s+covered (\d+) of \1 known cells", status[-1]), status[-1]
+    assert any("coverage finished" in ln for ln in out)
+    # What it printed as it went is what the finished log holds.
+    logged = [m.payload["message"] for m in read_log(log, ["/log"])]
+    line = re.compile(r"^\s*[0-9.]+  (INFO|WARN|ERROR|DEBUG|FATAL)")
+    printed = [ln.split(None, 2)[2] for ln in out if line.match(ln)]
+    assert printed == logged

@@ -21,7 +21,7 @@ from mcap.well_known import MessageEncoding, SchemaEncoding
 from mcap.writer import CompressionType, Writer
 
 from tc_robot.core import foxglove as fg
-from tc_robot.shell.logread import is_finished, read_log, read_metadata, recover, scan
+from tc_robot.shell.logread import MAGIC, LogFollower, is_finished, read_log, read_metadata, recover, scan
 from tc_robot.shell.recorder import TOPIC_SCHEMAS, FlightRecorder, _jsonable, _Writer, encode_json, schema_for
 
 # --------------------------------------------------------------------------------------------
@@ -239,6 +239,47 @@ def test_truncated_file_reads_a_prefix_at_any_cut(tmp_path: Path):
         assert len(got) >= last
         last = len(got)
     assert last >= 1900  # near the end, at most the last flushed group is gone
+
+
+def test_a_live_log_followed_a_piece_at_a_time_yields_every_message_once(tmp_path: Path):
+    # The recorder writes while a follower polls; the file grows in pieces of any size, cut
+    # inside records and chunks. Every message comes out once, in order, and the finished file
+    # (summary, footer) adds none.
+    rec = FlightRecorder(tmp_path, chunk_size=2048, flush_interval_s=1e9, fsync_interval_s=None)
+    for i in range(1500):
+        rec.write("/cable", i * 0.01, {"points": [[0, 0], [1, i]], "length_m": float(i)})
+        rec.write("/status", i * 0.01, {"coverage": i / 1500})
+        if i % 50 == 49:
+            rec.flush()
+    rec.close()
+    data = rec.path.read_bytes()
+    live = tmp_path / "live.mcap"
+    follower = LogFollower(live)
+    assert follower.poll() == []  # not created yet
+    rng = random.Random(5)
+    got, at = [], 0
+    with open(live, "wb") as f:
+        while at < len(data):
+            n = rng.randint(1, 5000)
+            f.write(data[at : at + n])
+            f.flush()
+            at += n
+            got += [m.payload["length_m"] for m in follower.poll(["/cable"])]
+    assert got == [float(i) for i in range(1500)]
+    assert follower.poll() == []
+
+
+def test_a_followed_log_with_a_corrupt_length_names_the_byte(tmp_path: Path):
+    rec = FlightRecorder(tmp_path, chunk_size=2048, flush_interval_s=1e9, fsync_interval_s=None)
+    rec.write("/status", 0.0, {"coverage": 0.0})
+    rec.close()
+    data = bytearray(rec.path.read_bytes())
+    at = len(MAGIC)  # the header record: opcode, then its u64 length
+    data[at + 1 : at + 9] = (2**40).to_bytes(8, "little")
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    with pytest.raises(ValueError, match=f"record at byte {at} claims"):
+        LogFollower(bad).poll()
 
 
 # --------------------------------------------------------------------------------------------

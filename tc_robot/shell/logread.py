@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import IO, Any, NamedTuple
 
 from mcap.data_stream import ReadDataStream, RecordBuilder
+from mcap.exceptions import EndOfFile
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import (
@@ -141,6 +142,59 @@ def read_log(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[
     for m in msgs:
         ch = s.channels[m.channel_id]
         yield LogMessage(ch.topic, m.log_time, _decode(ch, m.data))
+
+
+class LogFollower:
+    """A flight log followed while the daemon writes it (the recorder flushes every timer tick).
+
+    Each `poll` parses only the complete top-level records (opcode, u64 length, body) written
+    since the last one, so a poll costs what was written since, not the whole growing file again,
+    and yields their messages (chunks expanded) in file order. A record still being written is
+    left for the next poll; a length no writer makes raises, naming its byte offset.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.offset = 0  # where the next unread record starts
+        self.channels: dict[int, Channel] = {}
+
+    def poll(self, topics: Iterable[str] | None = None) -> list[LogMessage]:
+        wanted = set(topics) if topics is not None else None
+        try:
+            with open(self.path, "rb") as f:
+                f.seek(self.offset)
+                data = f.read()
+        except FileNotFoundError:
+            return []  # not created yet
+        start = len(MAGIC) if self.offset == 0 else 0
+        if len(data) < start:
+            return []
+        if start and data[:start] != MAGIC:
+            raise ValueError(f"{self.path}: not an MCAP file (no magic at byte 0)")
+        end = start
+        while end + 9 <= len(data):
+            n = int.from_bytes(data[end + 1 : end + 9], "little")
+            if n > _RECORD_LIMIT:
+                raise ValueError(f"{self.path}: record at byte {self.offset + end} claims {n} bytes")
+            if end + 9 + n > len(data):
+                break  # still being written
+            end += 9 + n
+        base, self.offset = self.offset, self.offset + end
+        out = []
+        try:
+            for rec in StreamReader(io.BytesIO(data[start:end]), skip_magic=True).records:
+                if isinstance(rec, Channel):
+                    self.channels[rec.id] = rec
+                elif isinstance(rec, Message) and rec.channel_id in self.channels:
+                    ch = self.channels[rec.channel_id]
+                    if wanted is None or ch.topic in wanted:
+                        out.append(LogMessage(ch.topic, rec.log_time, _decode(ch, rec.data)))
+        except EndOfFile:
+            pass  # the end of the complete records: the stream reader asks for one more opcode
+        except Exception as e:  # a damaged record: the messages before it are kept
+            self.offset = base + end
+            raise ValueError(f"{self.path}: damaged record between bytes {base} and {base + end}: {e}") from e
+        return out
 
 
 class _IndexedReadFailed(Exception):

@@ -1,0 +1,135 @@
+"""`tc-robot watch [LOG.mcap | DIR]`: follow a run's flight log while the daemon writes it.
+
+Prints the daemon's log lines as they are recorded and a status line every few seconds of the
+run's own clock (state, coverage, payout, position sigma, bumps), and ends by itself when the
+run's log is finished. Given a directory (default: the daemon's log directory), it follows the
+newest log there and moves on to the next file when the recorder rotates.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+LEVELS = {1: "DEBUG", 2: "INFO", 3: "WARN", 4: "ERROR", 5: "FATAL"}
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "log",
+        type=Path,
+        nargs="?",
+        default=None,
+        metavar="LOG.mcap|DIR",
+        help="a flight log, or a directory to follow the newest one in (default: the daemon's logs/)",
+    )
+    parser.add_argument(
+        "--every", type=float, default=5.0, help="a status line every this many run seconds (default 5)"
+    )
+    parser.add_argument("--once", action="store_true", help="print what is recorded so far and exit")
+    parser.add_argument("--timeout", type=float, default=None, help="give up after this many wall seconds")
+
+
+def _newest(d: Path, after: Path | None = None) -> Path | None:
+    # The recorder names files <prefix>-<session>-<n>.mcap: by modification time, newest last.
+    logs = sorted((p for p in d.glob("*.mcap") if p.is_file()), key=lambda p: (p.stat().st_mtime, p.name))
+    if after is not None:
+        logs = [p for p in logs if p != after and p.stat().st_mtime >= after.stat().st_mtime]
+    return logs[-1] if logs else None
+
+
+def _status_line(t: float, s: dict) -> str:
+    sigma = s.get("sigma_xy_m")
+    payout = s.get("payout_m")
+    parts = [
+        f"{t:9.2f}  status  {s.get('state', '?'):<9}",
+        f"covered {s.get('cells_covered', '?')} of {s.get('cells_known', '?')} known cells",
+        f"payout {payout:.2f} m" if isinstance(payout, (int, float)) else "payout -",
+        f"sigma {100 * sigma:.1f} cm" if isinstance(sigma, (int, float)) else "sigma -",
+        f"bumps {s.get('bumps', 0)}",
+    ]
+    if s.get("hold"):
+        parts.append(f"hold: {s['hold']}")
+    if s.get("aborting"):
+        parts.append(f"aborting: {s['aborting']}")
+    return "  ".join(parts)
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        return _watch(args)
+    except OSError as e:  # e.g. a log directory of another user (the unit's logs are 0640)
+        print(f"tc-robot watch: {e}", file=sys.stderr)
+        return 1
+
+
+def _watch(args: argparse.Namespace) -> int:
+    from tc_robot.shell.logread import LogFollower, is_finished
+
+    target: Path = args.log
+    if target is None:
+        from tc_robot.paths import default_log_dir
+
+        target = default_log_dir()
+    follow_dir = target.is_dir()
+    if not follow_dir and not target.exists():
+        print(f"tc-robot watch: {target}: no such file or directory", file=sys.stderr)
+        return 2
+    deadline = None if args.timeout is None else time.monotonic() + args.timeout
+    path = _newest(target) if follow_dir else target
+    while path is None:  # an empty directory: wait for the daemon to start a log
+        if args.once or (deadline is not None and time.monotonic() > deadline):
+            print(f"tc-robot watch: {target}: no flight log yet", file=sys.stderr)
+            return 1
+        time.sleep(0.5)
+        path = _newest(target)
+    print(f"following {path}", flush=True)
+    follower = LogFollower(path)
+    last_status_t = None
+    status: tuple[float, dict] | None = None
+    try:
+        while True:
+            try:
+                msgs = follower.poll(["/log", "/status", "/referee"])
+            except ValueError as e:
+                print(f"tc-robot watch: {e}", file=sys.stderr)
+                return 1
+            for m in msgs:
+                t = float(m.payload.get("t", m.log_time_ns / 1e9))
+                if m.topic == "/log":
+                    level = LEVELS.get(int(m.payload.get("level", 2)), "INFO")
+                    print(f"{t:9.2f}  {level:<5}   {m.payload.get('message', '')}", flush=True)
+                elif m.topic == "/status":
+                    status = (t, m.payload)
+                    if last_status_t is None or t - last_status_t >= args.every:
+                        print(_status_line(t, m.payload), flush=True)
+                        last_status_t = t
+                elif m.topic == "/referee":  # an emulated run: the ground truth
+                    r = m.payload
+                    print(
+                        f"{t:9.2f}  referee coverage {100 * float(r.get('coverage', 0.0)):.1f}%"
+                        f"  l/nD {float(r.get('ratio', 0.0)):.3f}  crossings {r.get('cable_crossings')}"
+                        f"  over-tension {r.get('over_tension_events')}  home {r.get('returned_to_base')}",
+                        flush=True,
+                    )
+            finished = is_finished(path)
+            if finished and follow_dir:
+                nxt = _newest(target, after=path)
+                if nxt is not None:  # the recorder rotated: the run goes on in the next file
+                    path, follower = nxt, LogFollower(nxt)
+                    print(f"following {path}", flush=True)
+                    continue
+            if finished or args.once:
+                if status is not None and status[0] != last_status_t:
+                    print(_status_line(*status), flush=True)
+                if finished:
+                    print(f"{path}: finished", flush=True)
+                return 0
+            if deadline is not None and time.monotonic() > deadline:
+                print(f"tc-robot watch: {path}: still being written after {args.timeout} s", file=sys.stderr)
+                return 1
+            time.sleep(0.2)
+    except KeyboardInterrupt:
+        return 0
