@@ -111,7 +111,10 @@ def _run(args: argparse.Namespace) -> int:
         from tc_robot.shell.metadata import write_run_metadata
 
         write_run_metadata(recorder, cfg, profile, calibration, world, seed=args.seed, noise=args.noise)
-        print(f"flight log: {recorder.path}", file=sys.stderr)
+        # One write of the whole line: the background recovery of older logs may be logging to
+        # stderr at this moment, and print's separate write of the newline let its record in
+        # before it (tools that read this line then got the path with the record glued on).
+        print(f"flight log: {recorder.path}\n", end="", file=sys.stderr, flush=True)
     from tc_robot.shell.daemon import Daemon
 
     daemon = Daemon(cfg, profile, calibration, recorder=recorder, progress=None if args.quiet else sys.stderr)

@@ -185,7 +185,8 @@ class Daemon:
             p = self.runtime.progress(now)
             notify.status(p.line())
             if self.progress is not None:
-                print(p.line(), file=self.progress, flush=True)
+                # One write per line: a logging thread (log recovery) may write to the same stream.
+                print(p.line() + "\n", end="", file=self.progress, flush=True)
 
     def _emergency_stop(self) -> None:
         """Whatever happened, the last bytes to the robot are the stop sequence."""
