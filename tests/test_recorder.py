@@ -278,8 +278,41 @@ def test_a_followed_log_with_a_corrupt_length_names_the_byte(tmp_path: Path):
     data[at + 1 : at + 9] = (2**40).to_bytes(8, "little")
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
+    follower = LogFollower(bad)
+    assert follower.poll() == []  # what precedes it: nothing
     with pytest.raises(ValueError, match=f"record at byte {at} claims"):
-        LogFollower(bad).poll()
+        follower.poll()
+
+
+def test_a_followed_log_skips_a_damaged_chunk_counts_it_and_reads_on(tmp_path: Path):
+    rec = FlightRecorder(tmp_path, chunk_size=2048, flush_interval_s=1e9, fsync_interval_s=None)
+    for i in range(300):
+        rec.write("/cable", i * 0.01, {"points": [[0, 0], [1, i]], "length_m": float(i)})
+    rec.close()
+    good = [m.payload["length_m"] for m in LogFollower(rec.path).poll(["/cable"])]
+    assert good == [float(i) for i in range(300)]
+    data = bytearray(rec.path.read_bytes())
+    chunks = [c for c in _top_level_records(bytes(data)) if c[1] == 0x06]
+    at, _, n = chunks[len(chunks) // 2]  # a chunk in the middle: garble its compressed records
+    for k in range(at + n - 40, at + n):
+        data[k] ^= 0xFF
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    follower = LogFollower(bad)
+    got = [m.payload["length_m"] for m in follower.poll(["/cable"])]
+    assert len(follower.damaged) == 1 and f"record at byte {at}:" in follower.damaged[0]
+    assert 0 < len(got) < 300 and got == sorted(got) and set(got) < set(good)
+    assert got[-1] == 299.0  # the chunks after the damaged one are read
+
+
+def _top_level_records(data: bytes) -> list[tuple[int, int, int]]:
+    """(offset, opcode, total length) of each top-level record after the magic."""
+    out, q = [], len(MAGIC)
+    while q + 9 <= len(data):
+        n = int.from_bytes(data[q + 1 : q + 9], "little")
+        out.append((q, data[q], 9 + n))
+        q += 9 + n
+    return out
 
 
 # --------------------------------------------------------------------------------------------

@@ -88,6 +88,7 @@ def _watch(args: argparse.Namespace) -> int:
     print(f"following {path}", flush=True)
     follower = LogFollower(path)
     last_status_t = None
+    reported = 0  # damaged records said so far
     status: tuple[float, dict] | None = None
     try:
         while True:
@@ -96,6 +97,9 @@ def _watch(args: argparse.Namespace) -> int:
             except ValueError as e:
                 print(f"tc-robot watch: {e}", file=sys.stderr)
                 return 1
+            while reported < len(follower.damaged):  # skipped, the rest read on
+                print(f"tc-robot watch: skipped {follower.damaged[reported]}", file=sys.stderr, flush=True)
+                reported += 1
             for m in msgs:
                 t = float(m.payload.get("t", m.log_time_ns / 1e9))
                 if m.topic == "/log":
@@ -118,7 +122,7 @@ def _watch(args: argparse.Namespace) -> int:
             if finished and follow_dir:
                 nxt = _newest(target, after=path)
                 if nxt is not None:  # the recorder rotated: the run goes on in the next file
-                    path, follower = nxt, LogFollower(nxt)
+                    path, follower, reported = nxt, LogFollower(nxt), 0
                     print(f"following {path}", flush=True)
                     continue
             if finished or args.once:

@@ -26,7 +26,6 @@ from pathlib import Path
 from typing import IO, Any, NamedTuple
 
 from mcap.data_stream import ReadDataStream, RecordBuilder
-from mcap.exceptions import EndOfFile
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
 from mcap.records import (
@@ -145,20 +144,28 @@ def read_log(path: str | Path, topics: Iterable[str] | None = None) -> Iterator[
 
 
 class LogFollower:
-    """A flight log followed while the daemon writes it (the recorder flushes every timer tick).
+    """A flight log followed while the daemon writes it.
 
     Each `poll` parses only the complete top-level records (opcode, u64 length, body) written
     since the last one, so a poll costs what was written since, not the whole growing file again,
-    and yields their messages (chunks expanded) in file order. A record still being written is
-    left for the next poll; a length no writer makes raises, naming its byte offset.
+    and returns their messages (chunks expanded) in file order. A record still being written is
+    left for the next poll. A record that does not parse (a chunk that does not decompress, an
+    inner length past its end) is skipped, counted in `damaged` with its byte offset, and the
+    next one is read: the framing says where it starts. A top-level length no writer makes leaves
+    no framing to go on: the messages before it are returned, and the next poll raises ValueError
+    naming its byte.
     """
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
         self.offset = 0  # where the next unread record starts
         self.channels: dict[int, Channel] = {}
+        self.damaged: list[str] = []  # "<path>: record at byte N: <why>", one per record skipped
+        self._lost: str | None = None
 
     def poll(self, topics: Iterable[str] | None = None) -> list[LogMessage]:
+        if self._lost is not None:
+            raise ValueError(self._lost)
         wanted = set(topics) if topics is not None else None
         try:
             with open(self.path, "rb") as f:
@@ -166,35 +173,49 @@ class LogFollower:
                 data = f.read()
         except FileNotFoundError:
             return []  # not created yet
-        start = len(MAGIC) if self.offset == 0 else 0
-        if len(data) < start:
+        q = len(MAGIC) if self.offset == 0 else 0
+        if len(data) < q:
             return []
-        if start and data[:start] != MAGIC:
+        if q and data[:q] != MAGIC:
             raise ValueError(f"{self.path}: not an MCAP file (no magic at byte 0)")
-        end = start
-        while end + 9 <= len(data):
-            n = int.from_bytes(data[end + 1 : end + 9], "little")
+        out: list[LogMessage] = []
+        while q + 9 <= len(data):
+            op, n = data[q], int.from_bytes(data[q + 1 : q + 9], "little")
             if n > _RECORD_LIMIT:
-                raise ValueError(f"{self.path}: record at byte {self.offset + end} claims {n} bytes")
-            if end + 9 + n > len(data):
+                self._lost = f"{self.path}: record at byte {self.offset + q} claims {n} bytes"
+                break
+            if q + 9 + n > len(data):
                 break  # still being written
-            end += 9 + n
-        base, self.offset = self.offset, self.offset + end
-        out = []
-        try:
-            for rec in StreamReader(io.BytesIO(data[start:end]), skip_magic=True).records:
-                if isinstance(rec, Channel):
-                    self.channels[rec.id] = rec
-                elif isinstance(rec, Message) and rec.channel_id in self.channels:
-                    ch = self.channels[rec.channel_id]
-                    if wanted is None or ch.topic in wanted:
-                        out.append(LogMessage(ch.topic, rec.log_time, _decode(ch, rec.data)))
-        except EndOfFile:
-            pass  # the end of the complete records: the stream reader asks for one more opcode
-        except Exception as e:  # a damaged record: the messages before it are kept
-            self.offset = base + end
-            raise ValueError(f"{self.path}: damaged record between bytes {base} and {base + end}: {e}") from e
+            try:
+                body = data[q + 9 : q + 9 + n]
+                inner = _chunk_records(body)[3] if op == _OP_CHUNK else data[q : q + 9 + n]
+                self._take(inner, wanted, out)
+            except Exception as e:  # noqa: BLE001 - any parse error: this record is damaged
+                self.damaged.append(f"{self.path}: record at byte {self.offset + q}: {type(e).__name__}: {e}")
+            q += 9 + n
+        self.offset += q
         return out
+
+    def _take(self, records: bytes, wanted: set[str] | None, out: list[LogMessage]) -> None:
+        """Channels and messages of a run of whole records (a chunk's, or one top-level record)."""
+        q, end = 0, len(records)
+        while q < end:
+            if q + 9 > end:
+                raise ValueError(f"record header cut at {q} of {end}")
+            op, n = records[q], struct.unpack_from("<Q", records, q + 1)[0]
+            if q + 9 + n > end:
+                raise ValueError(f"record of {n} bytes at {q} runs past the end ({end})")
+            if not _OP_HEADER <= op <= _OP_DATA_END:  # ours writes no private (0x80+) records
+                raise ValueError(f"opcode {op:#04x} at {q}")
+            if op == _OP_CHANNEL:
+                ch = Channel.read(ReadDataStream(io.BytesIO(records[q + 9 : q + 9 + n])))
+                self.channels[ch.id] = ch
+            elif op == _OP_MESSAGE:
+                ch_id, _seq, log_time = struct.unpack_from("<HIQ", records, q + 9)
+                ch = self.channels.get(ch_id)
+                if ch is not None and (wanted is None or ch.topic in wanted):
+                    out.append(LogMessage(ch.topic, log_time, _decode(ch, records[q + 9 + 22 : q + 9 + n])))
+            q += 9 + n
 
 
 class _IndexedReadFailed(Exception):
