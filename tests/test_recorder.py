@@ -497,3 +497,41 @@ def test_finished_file_is_read_in_log_time_order_across_chunks(tmp_path: Path):
     assert [(m.log_time_ns, m.payload["i"]) for m in read_log(rec.path)] == expect
     expect_status = [(lt, i) for lt, i, topic in sorted(written) if topic == "/status"]
     assert [(m.log_time_ns, m.payload["i"]) for m in read_log(rec.path, topics=["/status"])] == expect_status
+
+
+ROTATING_CHILD = textwrap.dedent(
+    """
+    import sys, time
+    from tc_robot.shell.recorder import FlightRecorder
+    rec = FlightRecorder(sys.argv[1], chunk_size=4096, rotate_bytes=40_000, fsync_interval_s=None)
+    for i in range(3000):
+        rec.write("/status", i * 0.01, {"state": "moving", "coverage": 0.5, "cells_covered": i,
+                                        "cells_known": 3000, "payout_m": 1.0, "sigma_xy_m": 0.01})
+        if i % 100 == 99:
+            rec.flush()
+            time.sleep(0.05)
+    rec.close()
+    """
+)
+
+
+def test_watch_follows_a_log_directory_across_rotations(tmp_path: Path):
+    # A real writer process rotating its log every 40 kB while `tc-robot watch DIR --every 0`
+    # follows: every status line comes out once, in order, across the files, and watch ends by
+    # itself when the last file is finished.
+    log_dir = tmp_path / "logs"
+    log_dir.mkdir()
+    cli = [sys.executable, "-m", "tc_robot", "watch", str(log_dir), "--every", "0", "--timeout", "60"]
+    watch = subprocess.Popen(cli, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    writer = subprocess.run([sys.executable, "-c", ROTATING_CHILD, str(log_dir)], timeout=60)
+    assert writer.returncode == 0
+    out, err = watch.communicate(timeout=60)
+    assert watch.returncode == 0, err
+    files = sorted(log_dir.glob("*.mcap"))
+    assert len(files) >= 3
+    lines = out.splitlines()
+    followed = [ln.removeprefix("following ") for ln in lines if ln.startswith("following ")]
+    assert followed == [str(f) for f in files]
+    covered = [int(ln.split("covered ")[1].split()[0]) for ln in lines if "  status  " in ln]
+    assert covered == list(range(3000))
+    assert lines[-1] == f"{files[-1]}: finished"

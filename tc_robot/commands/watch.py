@@ -14,6 +14,9 @@ import time
 from pathlib import Path
 
 LEVELS = {1: "DEBUG", 2: "INFO", 3: "WARN", 4: "ERROR", 5: "FATAL"}
+# The recorder rotates by finishing a file, then opening the next: in a directory, a finished
+# file is the end of the run only once no successor has appeared for this long.
+ROTATION_GRACE_S = 2.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -32,12 +35,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--timeout", type=float, default=None, help="give up after this many wall seconds")
 
 
-def _newest(d: Path, after: Path | None = None) -> Path | None:
-    # The recorder names files <prefix>-<session>-<n>.mcap: by modification time, newest last.
-    logs = sorted((p for p in d.glob("*.mcap") if p.is_file()), key=lambda p: (p.stat().st_mtime, p.name))
-    if after is not None:
-        logs = [p for p in logs if p != after and p.stat().st_mtime >= after.stat().st_mtime]
+def _logs(d: Path) -> list[Path]:
+    """The flight logs in d, oldest first (by modification time: a rotated file is finished
+    before the next is opened)."""
+    return sorted((p for p in d.glob("*.mcap") if p.is_file()), key=lambda p: (p.stat().st_mtime, p.name))
+
+
+def _newest(d: Path) -> Path | None:
+    logs = _logs(d)
     return logs[-1] if logs else None
+
+
+def _next(d: Path, after: Path) -> Path | None:
+    """The log that follows `after` in d (the next file of a rotation), if there is one yet."""
+    logs = _logs(d)
+    return logs[logs.index(after) + 1] if after in logs and logs.index(after) + 1 < len(logs) else None
 
 
 def _status_line(t: float, s: dict) -> str:
@@ -89,9 +101,12 @@ def _watch(args: argparse.Namespace) -> int:
     follower = LogFollower(path)
     last_status_t = None
     reported = 0  # damaged records said so far
+    finished_at: float | None = None  # when the followed file was first seen finished
     status: tuple[float, dict] | None = None
     try:
         while True:
+            # Whether it was finished before this poll: then the poll has read it to its end.
+            finished = is_finished(path)
             try:
                 msgs = follower.poll(["/log", "/status", "/referee"])
             except ValueError as e:
@@ -118,12 +133,15 @@ def _watch(args: argparse.Namespace) -> int:
                         f"  over-tension {r.get('over_tension_events')}  home {r.get('returned_to_base')}",
                         flush=True,
                     )
-            finished = is_finished(path)
             if finished and follow_dir:
-                nxt = _newest(target, after=path)
+                nxt = _next(target, path)
                 if nxt is not None:  # the recorder rotated: the run goes on in the next file
-                    path, follower, reported = nxt, LogFollower(nxt), 0
+                    path, follower, reported, finished_at = nxt, LogFollower(nxt), 0, None
                     print(f"following {path}", flush=True)
+                    continue
+                finished_at = finished_at or time.monotonic()
+                if not args.once and time.monotonic() - finished_at < ROTATION_GRACE_S:
+                    time.sleep(0.2)
                     continue
             if finished or args.once:
                 if status is not None and status[0] != last_status_t:
