@@ -150,10 +150,10 @@ class LogFollower:
     since the last one, so a poll costs what was written since, not the whole growing file again,
     and returns their messages (chunks expanded) in file order. A record still being written is
     left for the next poll. A record that does not parse (a chunk that does not decompress, an
-    inner length past its end) is skipped, counted in `damaged` with its byte offset, and the
-    next one is read: the framing says where it starts. A top-level length no writer makes leaves
-    no framing to go on: the messages before it are returned, and the next poll raises ValueError
-    naming its byte.
+    inner length past its end, an opcode no tc-robot log has) is skipped, counted in `damaged`
+    with its byte offset, and the next one is read: the framing says where it starts. A top-level
+    length no writer makes leaves no framing to go on: the messages before it are returned, and
+    the next poll raises ValueError naming its byte.
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -190,7 +190,7 @@ class LogFollower:
                 body = data[q + 9 : q + 9 + n]
                 inner = _chunk_records(body)[3] if op == _OP_CHUNK else data[q : q + 9 + n]
                 self._take(inner, wanted, out)
-            except Exception as e:  # noqa: BLE001 - any parse error: this record is damaged
+            except Exception as e:  # any parse error: this record is damaged
                 self.damaged.append(f"{self.path}: record at byte {self.offset + q}: {type(e).__name__}: {e}")
             q += 9 + n
         self.offset += q
@@ -211,6 +211,8 @@ class LogFollower:
                 ch = Channel.read(ReadDataStream(io.BytesIO(records[q + 9 : q + 9 + n])))
                 self.channels[ch.id] = ch
             elif op == _OP_MESSAGE:
+                if n < 22:
+                    raise ValueError(f"message record of {n} bytes at {q}")
                 ch_id, _seq, log_time = struct.unpack_from("<HIQ", records, q + 9)
                 ch = self.channels.get(ch_id)
                 if ch is not None and (wanted is None or ch.topic in wanted):
