@@ -527,7 +527,7 @@ def test_watch_follows_a_log_directory_across_rotations(tmp_path: Path):
     assert writer.returncode == 0
     out, err = watch.communicate(timeout=60)
     assert watch.returncode == 0, err
-    files = sorted(log_dir.glob("*.mcap"))
+    files = sorted(log_dir.glob("*.mcap"), key=lambda p: int(p.stem.rsplit("-", 1)[1]))  # <stamp>-<n>
     assert len(files) >= 3
     lines = out.splitlines()
     followed = [ln.removeprefix("following ") for ln in lines if ln.startswith("following ")]
