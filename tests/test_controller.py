@@ -972,3 +972,21 @@ def test_a_bump_on_from_a_cell_entered_against_something_bars_the_step_not_the_c
     (blocked,) = [e for e in ctl.planner.events if e.kind == "blocked"]
     assert (blocked.cell, blocked.blocked, blocked.step_only) == ((2, 0), (3, 0), arrived_by_bump)
     assert (g.state((3, 0)) == OBSTACLE) != arrived_by_bump
+
+
+def test_a_reel_reading_holds_the_estimate_within_the_cable_length_of_s():
+    # The estimate has gone 1.2 m from S (odometry gone wrong, a payout model that no longer
+    # fits) while the reel pays out 0.5 m: however the cable runs, the robot is within 0.5 m of
+    # S, so one reading puts the estimate back inside that, though it is gated as an outlier.
+    ctl = make_controller()
+    ctl.start(0.0)
+    t = 0.0
+    for _ in range(3):
+        t += 0.015
+        ctl.on_oi_rx(frame(), t)
+    bx, by = ctl.base
+    ctl.localizer.reset((bx + 1.2, by, 0.0), np.diag([1e-4, 1e-4, 1e-4]))
+    ctl.on_tether_rx(reel(0, 0.5), t + 0.01)
+    assert ctl.localizer.health.consecutive_rejected_payout == 1
+    x, y, _ = ctl.localizer.pose
+    assert 0.5 < math.hypot(x - bx, y - by) <= 0.5 + 3 * 0.003 + 0.02 + 1e-9

@@ -470,3 +470,22 @@ def test_a_corner_held_far_from_where_a_reading_put_it_does_not_throw_the_pose()
     assert loc.keep_corners_within([(1.6, 0.1, 1.8, 0.3)]) == 1
     assert loc._ekf.x[corner_slice(0).start] == pytest.approx(1.6)
     assert np.array_equal(loc._ekf.x[:3], x0[:3])
+
+
+def test_the_position_is_held_within_the_cable_length_of_s():
+    # An estimate 0.4 m beyond the reach of a 1 m cable from S is put on the circle, along the
+    # range; the heading and biases move only through their correlation with the position, and
+    # the covariance stays. Within reach, nothing moves.
+    loc = Localizer(PROFILE, CAL, (1.4, 0.0), sigma_xy0=0.05)
+    P0 = loc._ekf.P.copy()
+    assert loc.keep_within_reach((0.0, 0.0), 1.5) == 0.0
+    moved = loc.keep_within_reach((0.0, 0.0), 1.0)
+    assert moved == pytest.approx(0.4)
+    assert loc.pose[:2] == pytest.approx((1.0, 0.0))
+    assert np.array_equal(loc._ekf.P, P0)
+    # Off the axis, with a covariance longer across the range than along it: the position
+    # lands on the circle (to first order) and does not slide across it.
+    loc.reset((0.0, 1.3, 0.0), np.diag([0.04, 0.0025, 1e-4]))
+    loc.keep_within_reach((0.0, 0.0), 1.0)
+    assert math.hypot(*loc.pose[:2]) == pytest.approx(1.0, abs=1e-9)
+    assert loc.pose[0] == pytest.approx(0.0, abs=1e-12)

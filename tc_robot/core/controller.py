@@ -78,6 +78,9 @@ GRID_PERIOD_S = 1.0
 POSE_PERIOD_S = 0.1  # /ekf/state and /odom at 10 Hz; /ekf/pose every frame
 CORNER_SIGMA_M = 0.10  # how far a wrap corner may be from the obstacle cell's corner
 CORNER_FACE_SIGMA_M = 0.04  # ... and from the faces of its cell seen off the cell edges
+# The robot is held within payout + REACH_SIGMAS of the reading + REACH_SLACK_M of S.
+REACH_SIGMAS = 3.0
+REACH_SLACK_M = 0.02
 CORNER_BOX_SLACK_M = 0.01  # how far past a face seen a corner may be held (beyond the sighting's own)
 CONTACT_SIGMA_M = 0.03  # a bump's contact point along the way it drove (the bumper arc)
 PAYOUT_HOLD_S = 10.0  # a move held at L this long: stop (the plan and the reel disagree)
@@ -1310,6 +1313,9 @@ class Controller:
         res = loc.on_payout(payout - dz, pts, t, extra_var=var_p, via_corner=via)
         # The corners as estimated stay behind the faces of their obstacles seen so far.
         loc.keep_corners_within([self._corner_box(q) for q in self.cable.corners()[1:]])
+        # And the robot within the cable's length of S, whatever the model makes of the cable.
+        sigma_z = math.sqrt(cal.sigma_payout_m**2 + var_p)
+        loc.keep_within_reach(self.base, payout - dz + REACH_SIGMAS * sigma_z + REACH_SLACK_M)
         # The bearing only while the cable runs straight from S, the one point known exactly.
         # Through a wrap corner the reference direction is the corner's estimate (off the grid up
         # to a cell from the real one) or a guess that the cable has not wrapped yet; either

@@ -304,6 +304,29 @@ class Localizer:
             pts.append((float(cx), float(cy)))
         return pts, 0.0
 
+    def keep_within_reach(self, anchor: Point, reach: float) -> float:
+        """Hold the position within `reach` of `anchor`: however the cable runs from there, the
+        robot is no farther away than the cable is long. An estimate beyond is set on the circle
+        as a perfect measurement of its range would set it (the estimate projection, the states
+        correlated with the position moving with it); the covariance stays. Unlike a payout
+        update through the cable model, this holds when the model is wrong (a phantom wrap, a
+        corner learnt astray) and its readings are gated out. Returns how far the position moved.
+        """
+        x, P = self._ekf.x, self._ekf.P
+        dx, dy = float(x[0]) - anchor[0], float(x[1]) - anchor[1]
+        r = math.hypot(dx, dy)
+        if r <= reach or r < MIN_RANGE_M:
+            return 0.0
+        H = np.zeros(len(x))
+        H[0], H[1] = dx / r, dy / r
+        s = float(H @ P @ H)
+        if s <= 0.0:
+            return 0.0
+        new = x - (P @ H) / s * (r - reach)
+        new[THETA] = om.wrap_angle(new[THETA])
+        self._ekf.set_state(new, P)
+        return math.hypot(float(new[0] - x[0]), float(new[1] - x[1]))
+
     def keep_corners_within(self, boxes: Sequence[Box | None]) -> int:
         """Hold each tracked corner (in the cable's order) inside its box (x0, y0, x1, y1; sides
         may be infinite; None: no bound), where the real corner can be.
