@@ -39,6 +39,17 @@ def make_controller(**cfg) -> Controller:
     return Controller(PROFILE, CAL, dataclasses.replace(RunConfig(), **cfg))
 
 
+def started(frames: int) -> tuple[Controller, float]:
+    """A controller started at t = 0 and fed `frames` plain stream frames; and the time now."""
+    ctl = make_controller()
+    ctl.start(0.0)
+    t = 0.0
+    for _ in range(frames):
+        t += 0.015
+        ctl.on_oi_rx(frame(), t)
+    return ctl, t
+
+
 def covered_but(ctl: Controller, cols: range, rows: range, blocked) -> None:
     """The planner started and its grid known: every cell of cols x rows covered but those for
     which blocked(cell) is true, which are obstacles."""
@@ -94,12 +105,7 @@ def test_no_frame_for_100_ms_stops_the_wheels_and_re_requests_the_stream():
 
 
 def test_a_cliff_stops_the_wheels_and_safe_is_not_forced_back_until_it_clears():
-    ctl = make_controller()
-    ctl.start(0.0)
-    t = 0.0
-    for _ in range(5):
-        t += 0.015
-        ctl.on_oi_rx(frame(), t)
+    ctl, t = started(5)
     # The firmware drops to Passive on a cliff; the daemon must stop and wait.
     sent: list[bytes] = []
     for _ in range(20):
@@ -978,12 +984,7 @@ def test_a_reel_reading_holds_the_estimate_within_the_cable_length_of_s():
     # The estimate has gone 1.2 m from S (odometry gone wrong, a payout model that no longer
     # fits) while the reel pays out 0.5 m: however the cable runs, the robot is within 0.5 m of
     # S, so one reading puts the estimate back inside that, though it is gated as an outlier.
-    ctl = make_controller()
-    ctl.start(0.0)
-    t = 0.0
-    for _ in range(3):
-        t += 0.015
-        ctl.on_oi_rx(frame(), t)
+    ctl, t = started(3)
     bx, by = ctl.base
     ctl.localizer.reset((bx + 1.2, by, 0.0), np.diag([1e-4, 1e-4, 1e-4]))
     ctl.on_tether_rx(reel(0, 0.5), t + 0.01)

@@ -49,7 +49,8 @@ def _newest(d: Path) -> Path | None:
 def _next(d: Path, after: Path) -> Path | None:
     """The log that follows `after` in d (the next file of a rotation), if there is one yet."""
     logs = _logs(d)
-    return logs[logs.index(after) + 1] if after in logs and logs.index(after) + 1 < len(logs) else None
+    k = logs.index(after) + 1 if after in logs else len(logs)
+    return logs[k] if k < len(logs) else None
 
 
 def _status_line(t: float, s: dict) -> str:

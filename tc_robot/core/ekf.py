@@ -319,10 +319,10 @@ class Localizer:
             return 0.0
         H = np.zeros(len(x))
         H[0], H[1] = dx / r, dy / r
-        s = float(H @ P @ H)
-        if s <= 0.0:
+        step = _projection_step(P, H, reach - r)
+        if step is None:
             return 0.0
-        new = x - (P @ H) / s * (r - reach)
+        new = x + step
         new[THETA] = om.wrap_angle(new[THETA])
         self._ekf.set_state(new, P)
         return math.hypot(float(new[0] - x[0]), float(new[1] - x[1]))
@@ -352,9 +352,13 @@ class Localizer:
                 i = sl.start + axis
                 v = float(x[i])
                 b = min(max(v, lo), hi)
-                if b == v or P[i, i] <= 0.0:
+                if b == v:
                     continue
-                dx = P[:, i] / P[i, i] * (b - v)
+                H = np.zeros(len(x))
+                H[i] = 1.0
+                dx = _projection_step(P, H, b - v)
+                if dx is None:
+                    continue
                 dp = dx[:2]
                 if float(dp @ np.linalg.solve(P[:2, :2], dp)) <= CLAMP_POSE_NIS:
                     x = x + dx
@@ -666,6 +670,14 @@ class Localizer:
         if odometry_too:
             self._dr = (x[0], x[1], x[2])
         self._consecutive_rejected_payout = 0
+
+
+def _projection_step(P: np.ndarray, H: np.ndarray, change: float) -> np.ndarray | None:
+    """The state step that changes H·x by `change` as a perfect measurement of H·x would (the
+    estimate projection of constrained Kalman filtering): P Hᵀ (H P Hᵀ)⁻¹ change. None if H·x
+    has no variance to move."""
+    s = float(H @ P @ H)
+    return None if s <= 0.0 else (P @ H) / s * change
 
 
 def payout_model(x: np.ndarray, corners: Sequence[Point]) -> tuple[float, np.ndarray | None]:

@@ -198,13 +198,7 @@ class LogFollower:
 
     def _take(self, records: bytes, wanted: set[str] | None, out: list[LogMessage]) -> None:
         """Channels and messages of a run of whole records (a chunk's, or one top-level record)."""
-        q, end = 0, len(records)
-        while q < end:
-            if q + 9 > end:
-                raise ValueError(f"record header cut at {q} of {end}")
-            op, n = records[q], struct.unpack_from("<Q", records, q + 1)[0]
-            if q + 9 + n > end:
-                raise ValueError(f"record of {n} bytes at {q} runs past the end ({end})")
+        for q, op, n in _inner_records(records):
             if not _OP_HEADER <= op <= _OP_DATA_END:  # ours writes no private (0x80+) records
                 raise ValueError(f"opcode {op:#04x} at {q}")
             if op == _OP_CHANNEL:
@@ -217,7 +211,20 @@ class LogFollower:
                 ch = self.channels.get(ch_id)
                 if ch is not None and (wanted is None or ch.topic in wanted):
                     out.append(LogMessage(ch.topic, log_time, _decode(ch, records[q + 9 + 22 : q + 9 + n])))
-            q += 9 + n
+
+
+def _inner_records(data: bytes) -> Iterator[tuple[int, int, int]]:
+    """(offset, opcode, body length) of each record of a run of whole records (a chunk's
+    decompressed records); ValueError where one is cut short or overruns the run."""
+    q, end = 0, len(data)
+    while q < end:
+        if q + 9 > end:
+            raise ValueError(f"record header cut at {q} of {end}")
+        op, n = data[q], struct.unpack_from("<Q", data, q + 1)[0]
+        if q + 9 + n > end:
+            raise ValueError(f"record of {n} bytes at {q} overruns its chunk ({end})")
+        yield q, op, n
+        q += 9 + n
 
 
 class _IndexedReadFailed(Exception):
@@ -490,12 +497,7 @@ def _chunk(body: bytes, schemas: dict, channels: dict, counts: dict) -> tuple[di
     rlen = struct.unpack_from("<Q", body, 32 + clen)[0]
     records: dict[int, list[tuple[int, int]]] = {}
     local: dict[int, int] = {}  # merged into counts only if the whole chunk is sound
-    q = 0
-    n = len(data)
-    while q < n:
-        op, length = data[q], struct.unpack_from("<Q", data, q + 1)[0]
-        if q + 9 + length > n:
-            raise ValueError("record overruns its chunk")
+    for q, op, length in _inner_records(data):
         if op == _OP_MESSAGE:
             ch_id, _seq, log_time = struct.unpack_from("<HIQ", data, q + 9)
             if ch_id not in channels:
@@ -508,7 +510,6 @@ def _chunk(body: bytes, schemas: dict, channels: dict, counts: dict) -> tuple[di
         elif op == _OP_CHANNEL:
             ch = Channel.read(ReadDataStream(io.BytesIO(data[q + 9 : q + 9 + length])))
             channels[ch.id] = ch
-        q += 9 + length
     for ch_id, k in local.items():
         counts[ch_id] = counts.get(ch_id, 0) + k
     idx = ChunkIndex(
