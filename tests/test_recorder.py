@@ -6,6 +6,7 @@ import errno
 import io
 import json
 import logging
+import os
 import random
 import signal
 import subprocess
@@ -535,3 +536,20 @@ def test_watch_follows_a_log_directory_across_rotations(tmp_path: Path):
     covered = [int(ln.split("covered ")[1].split()[0]) for ln in lines if "  status  " in ln]
     assert covered == list(range(3000))
     assert lines[-1] == f"{files[-1]}: finished"
+
+
+@pytest.mark.skipif(not hasattr(os, "geteuid") or os.geteuid() == 0, reason="root reads any directory")
+def test_watch_names_a_log_directory_it_may_not_read(tmp_path: Path):
+    # The unit's log directory is 0750 tc-robot:tc-robot. A user outside the group used to be
+    # told "no flight log yet" (glob reads an unreadable directory as empty).
+    log_dir = tmp_path / "logs"
+    log_dir.mkdir()
+    (log_dir / "run.mcap").write_bytes(MAGIC)
+    log_dir.chmod(0o300)
+    try:
+        cli = [sys.executable, "-m", "tc_robot", "watch", str(log_dir), "--once"]
+        done = subprocess.run(cli, capture_output=True, text=True, timeout=60)
+    finally:
+        log_dir.chmod(0o700)
+    assert done.returncode == 1
+    assert f"{log_dir}: permission denied" in done.stderr and "usermod -aG tc-robot" in done.stderr

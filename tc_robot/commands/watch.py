@@ -38,7 +38,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _logs(d: Path) -> list[Path]:
     """The flight logs in d, oldest first (by modification time: a rotated file is finished
     before the next is opened)."""
-    return sorted((p for p in d.glob("*.mcap") if p.is_file()), key=lambda p: (p.stat().st_mtime, p.name))
+    # iterdir, not glob: glob takes a directory this user may not read for an empty one ("no
+    # flight log yet"), where iterdir raises the PermissionError that says what is wrong.
+    logs = (p for p in d.iterdir() if p.suffix == ".mcap" and p.is_file())
+    return sorted(logs, key=lambda p: (p.stat().st_mtime, p.name))
 
 
 def _newest(d: Path) -> Path | None:
@@ -73,7 +76,16 @@ def _status_line(t: float, s: dict) -> str:
 def run(args: argparse.Namespace) -> int:
     try:
         return _watch(args)
-    except OSError as e:  # e.g. a log directory of another user (the unit's logs are 0640)
+    except PermissionError as e:
+        # The unit's logs are 0750/0640, owned by the daemon's user and group (systemd/).
+        print(
+            f"tc-robot watch: {e.filename}: permission denied; the daemon's flight logs are"
+            " readable by its group: add this user to it (sudo usermod -aG tc-robot $USER, then"
+            " log in again) or run watch with sudo",
+            file=sys.stderr,
+        )
+        return 1
+    except OSError as e:
         print(f"tc-robot watch: {e}", file=sys.stderr)
         return 1
 
