@@ -187,6 +187,31 @@ def test_full_stack_covers_a_room_without_crossing_and_comes_home():
     assert res.status["state"] == "done"
 
 
+def test_the_reel_lets_the_robot_behind_lab_maps_partition_where_the_model_says_the_cable_is_too_short(
+    tmp_path,
+):
+    # The model's cable round the partition's cells reads 5.9 m where the reel reads 4.8 m, and the
+    # cells behind it were out of reach by the model (92.9 % covered). With the reel's excess
+    # (TCPlanner.set_cable_excess) they are covered, the payout staying under L.
+    from tc_robot.shell.logread import read_log
+    from tc_robot.shell.recorder import FlightRecorder
+    from tc_robot.shell.simloop import run_fullstack
+    from tc_robot.world import load_world
+
+    world = load_world("lab-map")
+    rec = FlightRecorder(tmp_path, recover_unfinished=False)
+    try:
+        r = run_fullstack(world, noise="realistic", seed=9, recorder=rec).report
+    finally:
+        rec.close()
+    assert r["coverage"] >= 0.97, r
+    assert r["cable_crossings"] == 0 and r["over_tension_events"] == 0
+    assert r["max_payout_m"] <= world.cable_length
+    moves = [m.payload for m in read_log(rec.path, ["/planner/event"]) if m.payload.get("kind") == "travel"]
+    beyond = [m for m in moves if m["cable_m"] > world.cable_length]
+    assert beyond and all(m["cable_m"] - m["excess_m"] <= world.cable_length for m in beyond)
+
+
 def test_motion_executor_holds_the_line_between_cell_centres():
     from tc_robot.core.motion import MotionExecutor
 

@@ -29,7 +29,7 @@ from tc_robot.core.motion import MotionConfig, MotionExecutor, wrap_angle
 from tc_robot.core.oi import commands as cmd
 from tc_robot.core.oi.frames import SensorFrame
 from tc_robot.core.oi.stream import StreamParser
-from tc_robot.core.planner.base import Action, make_planner
+from tc_robot.core.planner.base import Action, CableExcess, make_planner
 from tc_robot.core.planner.paths import shortest_path
 from tc_robot.core.profiles import Profile, body_diameter
 from tc_robot.core.sensing import SensorGeometry, classify_neighbour, create2_light_bumper, sensors_for
@@ -180,6 +180,8 @@ class Controller:
         self._graze_move: tuple[Cell, Cell | None] | None = None
         self._move_grazes = 0
         self._corner_reseeds = 0
+        # The model's S and corners, and the estimated corners the real cable wraps (_on_tether).
+        self._wraps: tuple[list[Point], list[Point]] = ([self.base], [self.base])
         self._lost_since: float | None = None
         self.trail = Trail((0, 0))  # the robot's own way out, cell by cell (see _retrace_home)
         self._retracing = False  # coverage abandoned: home the way the robot came
@@ -636,6 +638,7 @@ class Controller:
             act = self._retreat_action(t)
         else:
             self._check_planner_cable(t)
+            self._tell_cable_excess()
             act = self.planner.next_action()
         self._planner_events(t)
         away = self.cell != (0, 0) or s.payout_m > HOME_PAYOUT_M
@@ -667,7 +670,7 @@ class Controller:
         # Cut corners are not driven through (a diagonal leg instead), nor reported as entered.
         driven = act.driven()
         self._path_cells = list(driven)
-        self._emit(t, "/planner/event", {"kind": "action", **act.to_dict()})
+        self._emit(t, "/planner/event", {**act.to_dict(), "kind": "action", "action": act.kind})
         s.phase = "moving"
         if act.stop_at is not None:
             self._stops[act.target] = (float(act.stop_at[0]), float(act.stop_at[1]))
@@ -679,6 +682,29 @@ class Controller:
             points[0] = (points[0][0] + shift[0], points[0][1] + shift[1])
         self.motion.follow(points, start=start)
         return self._move_step(t)
+
+    def _tell_cable_excess(self) -> None:
+        """Tell the planner what the reel shows of its cable model's excess length: the real cable
+        wraps the estimated corners c1..cj (the model's a1..aj) and runs straight to the robot, so
+        the real length to cj is the payout less |cj - robot| (TCPlanner.set_cable_excess)."""
+        tell = getattr(self.planner, "set_cable_excess", None)
+        if tell is None:
+            return
+        model, pts = self._wraps
+        j = len(pts) - 1
+        if j == 0 or len(model) <= j or self.cable.corners()[: j + 1] != model[: j + 1]:
+            tell(None)  # (or the model let go of wraps since the last reading)
+            return
+        loc = self.localizer
+        sigma_c = loc.corner_sigma(j - 1)
+        if not math.isfinite(sigma_c):
+            tell(None)
+            return
+        x, y, _ = loc.pose
+        real = self.state.payout_m - math.dist(pts[j], (x, y))
+        prefix = sum(math.dist(model[i], model[i + 1]) for i in range(j)) - real
+        sigma = self.calibration.sigma_payout_m + loc.sigma_xy
+        tell(CableExcess(tuple(model[1 : j + 1]), pts[j], prefix, (x, y), sigma, sigma_c))
 
     def _dock_by_reel(self, t: float) -> list[bytes] | None:
         """In the S cell by the estimate, with the reel still paying out more than HOME_PAYOUT_M:
@@ -1311,6 +1337,7 @@ class Controller:
                 pts = pts[:-1]
                 dz, _ = self._measurement_lead(t, pts[-1])  # (no bearing through a corner: below)
         res = loc.on_payout(payout - dz, pts, t, extra_var=var_p, via_corner=via)
+        self._wraps = (self.cable.corners(), pts)  # the model's corners, the ones really wrapped
         # The corners as estimated stay behind the faces of their obstacles seen so far.
         loc.keep_corners_within([self._corner_box(q) for q in self.cable.corners()[1:]])
         # And the robot within the cable's length of S, whatever the model makes of the cable.

@@ -377,6 +377,14 @@ class Localizer:
         (cx, cy), P = self._ekf.x[sl], self._ekf.P
         return (float(cx), float(cy)), P[sl, sl].copy()
 
+    def corner_sigma(self, k: int) -> float:
+        """The largest standard deviation of the estimate of the cable's wrap corner k (from 0);
+        infinite if the state holds no such corner."""
+        if not 0 <= k < len(self._corners):
+            return math.inf
+        sl = corner_slice(k)
+        return math.sqrt(max(float(np.linalg.eigvalsh(self._ekf.P[sl, sl])[-1]), 0.0))
+
     def _retrack(self, keys: list[Point], model: Sequence[Point], prior_of: CornerPrior) -> None:
         """Make the state's corners `keys` (in order), keeping what is known of those already in.
 

@@ -31,6 +31,24 @@ Point = tuple[float, float]
 
 
 @dataclass(frozen=True, slots=True)
+class CableExcess:
+    """What the daemon's reel shows of how much longer the planner's cable model is than the real
+    cable (metres), for model cables that wrap `anchors` first: the real cable wraps the real
+    corners behind them, the last of which is estimated at `corner`.
+
+    `prefix` is the model's length from S to anchors[-1] less the real length from S to `corner`
+    (the payout less |corner - robot| when measured, the robot at `robot`); `sigma` is its
+    standard deviation from the payout and the pose, `sigma_corner` the corner's."""
+
+    anchors: tuple[Point, ...]
+    corner: Point
+    prefix: float
+    robot: Point
+    sigma: float
+    sigma_corner: float
+
+
+@dataclass(frozen=True, slots=True)
 class Action:
     kind: str  # "travel" | "retreat"
     path: tuple[Cell, ...]  # cells in order, current cell excluded, ending at target

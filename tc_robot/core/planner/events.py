@@ -54,6 +54,7 @@ class Travel(_EventBase):
     length_m: float  # as driven (corners cut diagonally)
     cable_m: float  # cable model length on arrival
     cut: tuple[int, ...] = ()  # indices of path cells driven past diagonally
+    excess_m: float = 0.0  # of cable_m, what the reel has shown the model adds (set_cable_excess)
     kind: str = field(default="travel", init=False)
 
 

@@ -182,6 +182,7 @@ class Check:
     max_length: float
     final_length: float
     step: int  # index of the failing step, or len(path)
+    final_excess: float = 0.0  # of final_length, what the reel has shown the model adds (`excess`)
 
 
 def check_path(
@@ -192,16 +193,19 @@ def check_path(
     limit: float,
     clearance: float = 0.0,
     final_limit: float | None = None,
+    excess: Callable[[object], float] | None = None,
 ) -> Check:
     """Walk a copy of `cable` along `path` from `start`; every step must not cross the cable and
     must leave it at most `limit` long (the last step at most `final_limit`, if given: a reach-in
-    target, whose centre the robot stops short of)."""
+    target, whose centre the robot stops short of). `excess(cable)`, if given, is how much of a
+    cable's model length is known not to be real (the reel measured it): the limit is on the rest."""
     # `start` is where the cable copy's robot already is; kept for callers' clarity.
     del start
     cab = cable.copy()
     longest = cab.length()
     path = tuple(path)
     i = -1
+    x = 0.0
     for i, cell in enumerate(path):
         if final_limit is not None and i == len(path) - 1:
             limit = final_limit
@@ -212,9 +216,10 @@ def check_path(
             return Check(False, "clearance", cab, longest, cab.length(), i)
         n = cab.length()
         longest = max(longest, n)
-        if n > limit + 1e-9:
-            return Check(False, "length", cab, longest, n, i)
-    return Check(True, "", cab, longest, cab.length(), i + 1)
+        x = excess(cab) if excess is not None else 0.0
+        if n - x > limit + 1e-9:
+            return Check(False, "length", cab, longest, n, i, x)
+    return Check(True, "", cab, longest, cab.length(), i + 1, x)
 
 
 def _too_close(cab, p: Point, clearance: float) -> bool:

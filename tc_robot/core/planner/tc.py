@@ -43,7 +43,7 @@ import numpy as np
 
 from tc_robot.core.grid import COVERED, FREE, NEIGHBOURS, OBSTACLE, UNKNOWN, KnownGrid
 from tc_robot.core.planner import events as ev
-from tc_robot.core.planner.base import Action
+from tc_robot.core.planner.base import Action, CableExcess
 from tc_robot.core.planner.paths import (
     Check,
     bfs,
@@ -68,6 +68,10 @@ SADDLE_TRIES = 24
 # A reach-in stop must lie at least this share of D inside the cell (from each of its edges), so
 # that the robot is in the cell for the tracker and the referee, not on its edge.
 REACH_IN_DEPTH = 0.25
+# The reel's word on the model's excess length widens the reach of O in steps of this (fewer
+# O/U flips), and moves keep this much under it besides its three sigmas.
+EXCESS_STEP_M = 0.05
+EXCESS_SLACK_M = 0.03
 
 
 def _add(c: Cell, d: Cell) -> Cell:
@@ -128,6 +132,10 @@ class TCPlanner:
         # margin, hence none; with the default 2 cm margin, every cell the referee counts.)
         self.reach = min(self.L, self.limit + (0.5 - REACH_IN_DEPTH) * self.D)
         self.pos: Point = (float(base[0]), float(base[1]))  # the robot in the cable model
+        # How much longer than the real cable the model is known to be (`set_cable_excess`; none
+        # unless a daemon's reel says so), and what that adds to the reach of O from here.
+        self._fix: CableExcess | None = None
+        self._excess = 0.0
         self._stop: tuple[Cell, Point] | None = None  # the reach-in stop of the action under way
         # A path whose cable on arrival exceeds V̄(target) by more than this goes round an obstacle
         # the long way (across a saddle line); a retreat along the cable is preferred then.
@@ -250,6 +258,7 @@ class TCPlanner:
             return None
         if self._cable_dirty:
             self._rebuild_cable()
+        self._update_excess()
         self.plan = []
         if self._saddle_due:
             self._saddle_due = False
@@ -393,7 +402,7 @@ class TCPlanner:
             cid = self.stack[-1] if self.stack else self._push_bottom()
         self.label[q] = cid
         v = self.grid.vbar(q)
-        if v <= self.reach + 1e-9:
+        if v <= self.reach + self._excess + 1e-9:
             self.open[q] = None
         else:
             self.unreach[q] = None
@@ -406,15 +415,17 @@ class TCPlanner:
 
     def _refresh_open(self) -> None:
         """Move cells between O and U after V̄ changed."""
+        reach = self.reach + self._excess
         for q in list(self.open):
             v = self.grid.vbar(q)
-            if v > self.reach + 1e-9:
+            if v > reach + 1e-9:
                 del self.open[q]
+                self.deferred.pop(q, None)
                 self.unreach[q] = None
                 self._emit(ev.Unreachable(q, v, "cable_length"))
         for q in list(self.unreach):
             v = self.grid.vbar(q)
-            if v <= self.reach + 1e-9:
+            if v <= reach + 1e-9:
                 del self.unreach[q]
                 self.open[q] = None
                 self._emit(ev.ReachableAgain(q, v))
@@ -1058,12 +1069,21 @@ class TCPlanner:
         """The cable check of a route; to a reach-in cell the last step may take the cable up to
         `reach`, if the stop short of the centre (`_stop_point`) is deep enough inside."""
         c = path[-1]
+        x = self._excess_fn()
         if self.grid.vbar(c) <= self.limit + 1e-9:
-            return check_path(self.cable, self.cell, path, self._center, self.limit, self.clearance)
+            return check_path(self.cable, self.cell, path, self._center, self.limit, self.clearance, excess=x)
         chk = check_path(
-            self.cable, self.cell, path, self._center, self.limit, self.clearance, final_limit=self.reach
+            self.cable,
+            self.cell,
+            path,
+            self._center,
+            self.limit,
+            self.clearance,
+            final_limit=self.reach,
+            excess=x,
         )
-        if chk.ok and chk.final_length > self.limit + 1e-9 and self._stop_point(path) is None:
+        over = chk.final_length - chk.final_excess > self.limit + 1e-9
+        if chk.ok and over and self._stop_point(path) is None:
             return dataclasses.replace(chk, ok=False, reason="reach")
         return chk
 
@@ -1084,10 +1104,10 @@ class TCPlanner:
         def at(t: float) -> Point:
             return (start[0] + t * (end[0] - start[0]), start[1] + t * (end[1] - start[1]))
 
-        def length(t: float) -> float:
+        def length(t: float) -> float:  # as the limit counts it (`_excess_of`)
             c2 = cab.copy()
             c2.move_to(at(t))
-            return c2.length()
+            return c2.length() - self._excess_of(c2)
 
         lo, hi = 0.0, 1.0
         if length(lo) > self.limit + 1e-9:
@@ -1105,13 +1125,13 @@ class TCPlanner:
         return q
 
     def _travel(self, c: Cell, path: tuple[Cell, ...], chk) -> Action:
-        stop = self._stop_point(path) if chk.final_length > self.limit + 1e-9 else None
+        stop = self._stop_point(path) if chk.final_length - chk.final_excess > self.limit + 1e-9 else None
         # A reach-in stop is placed on the last axis step: that corner stays.
         cut, _ = self._corner_cuts(path[:-1] if stop is not None else path, path, self.limit, self.clearance)
         act = Action("travel", path, c, stop_at=stop, cut=cut)
         driven = act.driven()
         self._emit(ev.Extract(c, self.grid.vbar(c), self.label.get(c, -1)))
-        self._emit(ev.Travel(c, path, self._driven_m(driven), chk.final_length, cut))
+        self._emit(ev.Travel(c, path, self._driven_m(driven), chk.final_length, cut, chk.final_excess))
         self.plan = list(driven)
         self.commit = None
         self._stop = None if stop is None else (c, stop)
@@ -1178,7 +1198,10 @@ class TCPlanner:
             return (), None
         driven = [pts[k] for k in keep]
         final = self.reach if limit != math.inf and self.grid.vbar(target) > self.limit + 1e-9 else None
-        chk = check_path(self.cable, self.cell, driven, self._center, limit, clearance, final_limit=final)
+        x = self._excess_fn()
+        chk = check_path(
+            self.cable, self.cell, driven, self._center, limit, clearance, final_limit=final, excess=x
+        )
         return (cut, chk) if chk.ok else ((), None)
 
     def _leg_ok(self, a: Cell, b: Cell, target: Cell) -> bool:
@@ -1209,6 +1232,56 @@ class TCPlanner:
         self._cable_dirty = False
         self.plan = []
         return True
+
+    def set_cable_excess(self, fix: CableExcess | None) -> None:
+        """The daemon's reel on how much longer than the real cable this model is (None: nothing).
+
+        The model wraps the corners of whole obstacle cells, the real cable the real obstacles'
+        corners inside them, so the model is never shorter and round furniture off the grid much
+        longer (lab-map: 5.9 m where the reel read 4.8 m, and the cells behind the partition,
+        within L of S, were out of reach by the model). Moves then count the limit on the model's
+        length less the excess they are known to keep (`_excess_of`), and O reaches as much
+        farther as the cable here has (in EXCESS_STEP_M steps). Taken at the next decision."""
+        self._fix = fix
+
+    def _update_excess(self) -> None:
+        x = math.floor(self._excess_of(self.cable) / EXCESS_STEP_M) * EXCESS_STEP_M if self.cable else 0.0
+        if x != self._excess:
+            self._excess = x
+            self._refresh_open()
+
+    def _excess_of(self, cab: Cable) -> float:
+        """How much longer than the real cable model cable `cab` is known to be: zero unless it
+        wraps the fix's anchors a1..aj first.
+
+        The real cable then runs from S round the real corners to cj, `prefix` shorter than the
+        model's to aj, and on from cj no longer than the model's way from aj with its first leg
+        (to the model's next point q: a corner or the robot) started at cj instead. So the model
+        is longer by at least prefix + |aj q| - |cj q|, less three sigmas (cj's error counts as
+        much as it turns the direction from cj: between the robot then and q) and EXCESS_SLACK_M."""
+        fix = self._fix
+        if fix is None:
+            return 0.0
+        pts = cab.points()
+        k = len(fix.anchors)
+        if len(pts) < k + 2:
+            return 0.0
+        for a, b in zip(pts[1 : k + 1], fix.anchors, strict=True):
+            if abs(a[0] - b[0]) > 1e-6 or abs(a[1] - b[1]) > 1e-6:
+                return 0.0
+        q, c = pts[k + 1], fix.corner
+        dq, dr = math.dist(c, q), math.dist(c, fix.robot)
+        turn = 2.0
+        if dq > 0 and dr > 0:
+            turn = math.hypot(
+                (q[0] - c[0]) / dq - (fix.robot[0] - c[0]) / dr,
+                (q[1] - c[1]) / dq - (fix.robot[1] - c[1]) / dr,
+            )
+        sigma = fix.sigma + fix.sigma_corner * turn
+        return max(0.0, fix.prefix + math.dist(fix.anchors[-1], q) - dq - 3.0 * sigma - EXCESS_SLACK_M)
+
+    def _excess_fn(self):
+        return self._excess_of if self._fix is not None else None
 
     def restart_at_base(self) -> list:
         """The robot is at S and the daemon's reel says the real cable is in, after the daemon gave
