@@ -7,7 +7,9 @@ Data structures (paper's names):
      cells stacked into O: its top is the sub-list being covered;
   U  unreachable cells: known free, not covered, V̄ > L - margin (`self.unreach`); but a cell
      whose centre is within L, that only the margin keeps the robot off, stays in O as a reach-in
-     cell: the robot stops inside it where the cable model reaches the limit (`self.reach`).
+     cell: the robot stops inside it where the cable model reaches the limit (`self.reach`). Where
+     a daemon's reel shows the model longer than the real cable, the limit and U's bound are on
+     the model's length less that excess (`set_cable_excess`).
 V̄ is the exact Euclidean geodesic from S through known free cells (core.potential), recomputed after
 every arrival that reveals cells (on large maps: a grid-step bound in between, exact every few
 arrivals, on loop closure and before O is declared empty). A new hole in the known free space is the
@@ -414,7 +416,7 @@ class TCPlanner:
         return cid
 
     def _refresh_open(self) -> None:
-        """Move cells between O and U after V̄ changed."""
+        """Move cells between O and U after V̄ or the reach (the reel's excess) changed."""
         reach = self.reach + self._excess
         for q in list(self.open):
             v = self.grid.vbar(q)
@@ -1245,6 +1247,7 @@ class TCPlanner:
         self._fix = fix
 
     def _update_excess(self) -> None:
+        """O's reach from here: the excess the model's cable has now, in EXCESS_STEP_M steps."""
         x = math.floor(self._excess_of(self.cable) / EXCESS_STEP_M) * EXCESS_STEP_M if self.cable else 0.0
         if x != self._excess:
             self._excess = x
