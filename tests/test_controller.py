@@ -206,10 +206,14 @@ def test_the_reel_lets_the_robot_behind_lab_maps_partition_where_the_model_says_
         rec.close()
     assert r["coverage"] >= 0.97, r
     assert r["cable_crossings"] == 0 and r["over_tension_events"] == 0
-    assert r["max_payout_m"] <= world.cable_length
     moves = [m.payload for m in read_log(rec.path, ["/planner/event"]) if m.payload.get("kind") == "travel"]
-    beyond = [m for m in moves if m["cable_m"] > world.cable_length]
-    assert beyond and all(m["cable_m"] - m["excess_m"] <= world.cable_length for m in beyond)
+    assert any(m["cable_m"] > world.cable_length for m in moves)  # beyond L by the model
+    # The real cable stayed under the planner's limit (L less the 2 cm margin) by the planner's
+    # own count, not by the daemon's hold near L, which never had to stop the robot.
+    real = max(m.payload["length_m"] for m in read_log(rec.path, ["/truth/cable"]))
+    assert real <= world.cable_length - 0.02
+    logs = [m.payload["message"] for m in read_log(rec.path, ["/log"])]
+    assert not any("near L" in msg for msg in logs)
 
 
 def test_motion_executor_holds_the_line_between_cell_centres():

@@ -1,13 +1,15 @@
 """The reel's word on how much longer the planner's cable model is than the real cable.
 
-A U of free cells round two obstacle cells; the real obstacle is a box inside them. The model's
-cable wraps the cells' corners, the real one the box's: to the far end of the U the model says
-4.16 m, the real cable is 3.66 m, and L is 4 m. The test plays the daemon: at every decision it
-tells the planner what a reel would show (the real cable's length to its last corner, where that
-corner is), computed from the real cable.
+A U of free cells round a column of obstacle cells; the real obstacle is a box inside them. The
+model's cable wraps the cells' corners, the real one the box's: to cell (2, 0) the model says
+4.16 m, the real cable 3.66 m, and L is 4 m; cells (2, -1) and (2, -2) are beyond L by the real
+cable too (4.61 m, 5.6 m). The test plays the daemon: at every decision it tells the planner what
+a reel would show (the real cable's length to its last corner, where that corner is), computed
+from the real cable.
 """
 
 import math
+import random
 
 from tc_robot.core.cable import Cable
 from tc_robot.core.grid import FREE, NEIGHBOURS, OBSTACLE
@@ -16,10 +18,12 @@ from tc_robot.core.planner.base import CableExcess
 
 D = 1.0
 BASE = (0.5, 0.5)
-FREE_CELLS = {(0, 0), (0, 1), (0, 2), (1, 2), (2, 2), (2, 1), (2, 0)}  # round cells (1, 0), (1, 1)
-FAR_END = (2, 0)
-REAL_BOX = [(1.1, 0.0), (1.9, 0.0), (1.9, 1.8), (1.1, 1.8)]
-BOUNDARY = [(0.0, 0.0), (3.0, 0.0), (3.0, 3.0), (0.0, 3.0)]
+FREE_CELLS = {(0, 0), (0, 1), (0, 2), (1, 2), (2, 2), (2, 1), (2, 0), (2, -1), (2, -2)}
+IN_REACH = (2, 0)
+BEYOND = {(2, -1), (2, -2)}
+REAL_BOX = [(1.1, -2.0), (1.9, -2.0), (1.9, 1.8), (1.1, 1.8)]
+MODEL_BOX = [(1.0, -2.0), (2.0, -2.0), (2.0, 2.0), (1.0, 2.0)]  # the obstacle cells (1, -2..1)
+BOUNDARY = [(0.0, 0.0), (1.0, 0.0), (1.0, -2.0), (3.0, -2.0), (3.0, 3.0), (0.0, 3.0)]
 L = 4.0
 
 
@@ -36,15 +40,15 @@ def polyline(pts):
     return sum(math.dist(a, b) for a, b in zip(pts, pts[1:], strict=False))
 
 
-def reel_fix(planner, real: Cable, anchors=None) -> CableExcess | None:
+def reel_fix(model: Cable, real: Cable, anchors=None) -> CableExcess | None:
     """What the daemon would tell the planner: the real cable wraps as many corners as it does,
     the model's first that many are the ones behind them."""
-    model, truth = planner.cable.anchors, real.anchors
+    m, truth = model.anchors, real.anchors
     j = len(truth) - 1
-    if j == 0 or len(model) <= j:
+    if j == 0 or len(m) <= j:
         return None
-    prefix = polyline(model[: j + 1]) - polyline(truth)
-    kept = tuple(model[1 : j + 1]) if anchors is None else anchors
+    prefix = polyline(m[: j + 1]) - polyline(truth)
+    kept = tuple(m[1 : j + 1]) if anchors is None else anchors
     return CableExcess(kept, truth[-1], prefix, real.robot, 0.003, 0.01)
 
 
@@ -58,7 +62,7 @@ def run(tell: bool, anchors=None):
     entered, longest = {(0, 0)}, 0.0
     for _ in range(200):
         if tell:
-            p.set_cable_excess(reel_fix(p, real, anchors))
+            p.set_cable_excess(reel_fix(p.cable, real, anchors))
         act = p.next_action()
         if act is None:
             break
@@ -70,24 +74,55 @@ def run(tell: bool, anchors=None):
     return p, entered, longest
 
 
-def test_the_model_alone_leaves_the_far_end_out_of_reach():
+def test_the_model_alone_leaves_a_cell_in_reach_out_of_it():
     p, entered, _ = run(tell=False)
-    assert p.grid.vbar(FAR_END) > L
-    assert FAR_END not in entered
-    assert FAR_END in {e.cell for e in p.events if e.kind == "unreachable"}
+    assert p.grid.vbar(IN_REACH) > L
+    assert entered == FREE_CELLS - BEYOND - {IN_REACH}
+    assert IN_REACH in {e.cell for e in p.events if e.kind == "unreachable"}
 
 
-def test_the_reel_brings_the_far_end_into_reach_and_the_real_cable_stays_under_l():
+def test_the_reel_brings_it_into_reach_and_no_farther():
     p, entered, longest = run(tell=True)
-    assert entered == FREE_CELLS
+    assert entered == FREE_CELLS - BEYOND
     assert longest <= L
     assert p.events[-1].kind == "done" and p.cable_length() == 0.0
-    travel = next(e for e in p.events if e.kind == "travel" and e.target == FAR_END)
+    travel = next(e for e in p.events if e.kind == "travel" and e.target == IN_REACH)
     assert travel.cable_m > L  # by the model: only the reel's excess let the move pass
     assert travel.cable_m - travel.excess_m <= L  # and the event says by how much
 
 
 def test_an_excess_for_other_anchors_changes_nothing():
     # The fix is for a cable that wraps some other corner first: no cable of this model keeps it.
-    p, entered, _ = run(tell=True, anchors=((9.0, 9.0), (9.0, 8.0)))
-    assert FAR_END not in entered
+    bare = [e.to_dict() for e in run(tell=False)[0].events]
+    other = [e.to_dict() for e in run(tell=True, anchors=((9.0, 9.0), (9.0, 8.0)))[0].events]
+    assert other == bare
+
+
+def test_the_excess_claimed_is_never_more_than_the_model_really_has():
+    # Model and real cable taken from S round the column's top to a place beside it where the
+    # reel is read, then on to random places down the column's far side, small steps at a time
+    # (the robot drags both): the excess the fix claims for the model there never exceeds the
+    # model's length less the real cable's.
+    rng = random.Random(7)
+    claims = 0
+    for _ in range(200):
+        model = Cable(BASE, [MODEL_BOX], boundary=BOUNDARY)
+        real = Cable(BASE, [REAL_BOX], boundary=BOUNDARY)
+        way = [(0.5, 2.5), (2.5, 2.5), (rng.uniform(2.1, 2.9), rng.uniform(0.0, 2.9))]
+        for p in way:
+            model.move_to(p)
+            real.move_to(p)
+        fix = reel_fix(model, real)
+        if fix is None:
+            continue
+        goal = (rng.uniform(2.1, 2.9), rng.uniform(-1.9, 2.9))
+        here = way[-1]
+        for k in range(1, 21):
+            p = (here[0] + (goal[0] - here[0]) * k / 20, here[1] + (goal[1] - here[1]) * k / 20)
+            model.move_to(p)
+            real.move_to(p)
+        claim = fix.of(model.points(), D)
+        if claim > 0:
+            claims += 1
+        assert claim <= model.length() - real.length() + 1e-9
+    assert claims > 50

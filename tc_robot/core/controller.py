@@ -180,8 +180,9 @@ class Controller:
         self._graze_move: tuple[Cell, Cell | None] | None = None
         self._move_grazes = 0
         self._corner_reseeds = 0
-        # The model's S and corners, and the estimated corners the real cable wraps (_on_tether).
-        self._wraps: tuple[list[Point], list[Point]] = ([self.base], [self.base])
+        # At the last fused reel reading: (time, the model's S and corners, how many of them the
+        # real cable wraps, the payout as of the estimate's time, the pose). See _on_tether.
+        self._wraps: tuple[float, list[Point], int, float, Point] | None = None
         self._lost_since: float | None = None
         self.trail = Trail((0, 0))  # the robot's own way out, cell by cell (see _retrace_home)
         self._retracing = False  # coverage abandoned: home the way the robot came
@@ -638,7 +639,7 @@ class Controller:
             act = self._retreat_action(t)
         else:
             self._check_planner_cable(t)
-            self._tell_cable_excess()
+            self._tell_cable_excess(t)
             act = self.planner.next_action()
         self._planner_events(t)
         away = self.cell != (0, 0) or s.payout_m > HOME_PAYOUT_M
@@ -683,28 +684,31 @@ class Controller:
         self.motion.follow(points, start=start)
         return self._move_step(t)
 
-    def _tell_cable_excess(self) -> None:
-        """Tell the planner what the reel shows of its cable model's excess length: the real cable
-        wraps the estimated corners c1..cj (the model's a1..aj) and runs straight to the robot, so
-        the real length to cj is the payout less |cj - robot| (TCPlanner.set_cable_excess)."""
+    def _tell_cable_excess(self, t: float) -> None:
+        """Tell the planner what the reel shows of its cable model's excess length: at the last
+        reading the filter took, the real cable wrapped the estimated corners c1..cj (the model's
+        a1..aj) and ran straight to the robot, so the real length to cj was the payout less
+        |cj - robot|, and never less than the polyline through S and c1..cj
+        (TCPlanner.set_cable_excess). Nothing from a reading older than REEL_FRESH_S, or once the
+        model's first j corners have changed."""
         tell = getattr(self.planner, "set_cable_excess", None)
         if tell is None:
             return
-        model, pts = self._wraps
-        j = len(pts) - 1
-        if j == 0 or len(model) <= j or self.cable.corners()[: j + 1] != model[: j + 1]:
-            tell(None)  # (or the model let go of wraps since the last reading)
-            return
-        loc = self.localizer
-        sigma_c = loc.corner_sigma(j - 1)
-        if not math.isfinite(sigma_c):
+        snap = self._wraps
+        if snap is None or t - snap[0] > REEL_FRESH_S or snap[2] == 0:
             tell(None)
             return
-        x, y, _ = loc.pose
-        real = self.state.payout_m - math.dist(pts[j], (x, y))
-        prefix = sum(math.dist(model[i], model[i + 1]) for i in range(j)) - real
+        _, model, j, payout, robot = snap
+        loc = self.localizer
+        sigma_c = loc.corner_sigma(j - 1)
+        if len(model) <= j or self.cable.corners()[: j + 1] != model[: j + 1] or not math.isfinite(sigma_c):
+            tell(None)
+            return
+        pts = [self.base, *loc.corner_points()[:j]]  # as that reading left them
         sigma = self.calibration.sigma_payout_m + loc.sigma_xy
-        tell(CableExcess(tuple(model[1 : j + 1]), pts[j], prefix, (x, y), sigma, sigma_c))
+        real = max(payout - math.dist(pts[j], robot), _polyline(pts) - 3.0 * sigma_c)
+        prefix = _polyline(model[: j + 1]) - real
+        tell(CableExcess(tuple(model[1 : j + 1]), pts[j], prefix, robot, sigma, sigma_c))
 
     def _dock_by_reel(self, t: float) -> list[bytes] | None:
         """In the S cell by the estimate, with the reel still paying out more than HOME_PAYOUT_M:
@@ -1337,7 +1341,6 @@ class Controller:
                 pts = pts[:-1]
                 dz, _ = self._measurement_lead(t, pts[-1])  # (no bearing through a corner: below)
         res = loc.on_payout(payout - dz, pts, t, extra_var=var_p, via_corner=via)
-        self._wraps = (self.cable.corners(), pts)  # the model's corners, the ones really wrapped
         # The corners as estimated stay behind the faces of their obstacles seen so far.
         loc.keep_corners_within([self._corner_box(q) for q in self.cable.corners()[1:]])
         # And the robot within the cable's length of S, whatever the model makes of the cable.
@@ -1351,6 +1354,9 @@ class Controller:
         # alone holds it to a fraction of a degree). The payout only constrains the range.
         if zb is not None and from_s:
             loc.on_bearing(zb, pts[-1], t)
+        # For the planner's next decision (_tell_cable_excess): only a reading the filter took.
+        x, y, _ = loc.pose
+        self._wraps = (t, self.cable.corners(), len(pts) - 1, payout - dz, (x, y)) if res.accepted else None
         if not res.accepted and res.reason == "gated":
             h = self.localizer.health
             if h.consecutive_rejected_payout in (10, 100, 1000):
@@ -1818,3 +1824,7 @@ def _hazard(f: SensorFrame) -> str:
 def stop_commands() -> list[bytes]:
     """Wheels off, stream paused, OI to Passive (Start): what every ending path sends."""
     return [cmd.drive_direct(0, 0), cmd.pause_resume(False), cmd.start()]
+
+
+def _polyline(pts: list[Point]) -> float:
+    return sum(math.dist(pts[i], pts[i + 1]) for i in range(len(pts) - 1))

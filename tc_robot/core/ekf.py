@@ -377,6 +377,12 @@ class Localizer:
         (cx, cy), P = self._ekf.x[sl], self._ekf.P
         return (float(cx), float(cy)), P[sl, sl].copy()
 
+    def corner_points(self) -> list[Point]:
+        """The cable's wrap corners as estimated now (track_corners' without S; nothing retracked)."""
+        x = self._ekf.x
+        cs = [x[corner_slice(k)] for k in range(len(self._corners))]
+        return [(float(c[0]), float(c[1])) for c in cs]
+
     def corner_sigma(self, k: int) -> float:
         """The largest standard deviation of the estimate of the cable's wrap corner k (from 0);
         infinite if the state holds no such corner."""

@@ -21,6 +21,8 @@ margin, so the last step ends at that point inside the cell (a "reach-in") inste
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -46,6 +48,39 @@ class CableExcess:
     robot: Point
     sigma: float
     sigma_corner: float
+
+    def of(self, points: Sequence[Point], cell_size: float, slack: float = 0.0) -> float:
+        """How much longer than the real cable a model cable through `points` (S, its anchors, the
+        robot) is known to be: zero unless it wraps `anchors` a1..aj first.
+
+        The real cable runs from S round the real corners to cj (`corner`), `prefix` shorter than
+        the model's to aj, and on from cj no longer than the model's way on from aj with cj -> aj
+        put first: the model is longer by at least prefix - |aj cj|. Or, with the chord cj -> q to
+        the model's next point q (a corner or the robot) in place of cj -> aj -> q: prefix +
+        |aj q| - |cj q|, less what the real cable can lose hugging a round obstacle no wider than
+        a cell past cj (cell_size (phi - sin phi), phi the turn of the direction from cj between
+        the robot when measured and q). The larger, less three sigmas (cj's error counts twice
+        through aj, by the turn through the chord) and `slack`."""
+        k = len(self.anchors)
+        if len(points) < k + 2:
+            return 0.0
+        for a, b in zip(points[1 : k + 1], self.anchors, strict=True):
+            if abs(a[0] - b[0]) > 1e-6 or abs(a[1] - b[1]) > 1e-6:
+                return 0.0
+        q, c, a = points[k + 1], self.corner, self.anchors[-1]
+        best = self.prefix - math.dist(a, c) - 3.0 * (self.sigma + 2.0 * self.sigma_corner)  # via aj
+        dq, dr = math.dist(c, q), math.dist(c, self.robot)
+        if dq > 0 and dr > 0:
+            ux = (q[0] - c[0]) / dq - (self.robot[0] - c[0]) / dr
+            uy = (q[1] - c[1]) / dq - (self.robot[1] - c[1]) / dr
+            chord = math.hypot(ux, uy)  # 2 sin(phi / 2)
+            phi = 2.0 * math.asin(min(1.0, chord / 2.0))
+            arc = cell_size * (phi - math.sin(phi))
+            best = max(
+                best,
+                self.prefix + math.dist(a, q) - dq - arc - 3.0 * (self.sigma + self.sigma_corner * chord),
+            )
+        return max(0.0, best - slack)
 
 
 @dataclass(frozen=True, slots=True)

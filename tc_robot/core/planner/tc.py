@@ -482,6 +482,7 @@ class TCPlanner:
         if len(new.anchors) != len(a) - k or new.length() < min_length - 1e-9:
             return 0
         self.cable = new
+        self._fix = None  # (the daemon says again at the next decision)
         return k
 
     def _merge_corridors(self, new_free: list[Cell]) -> None:
@@ -778,6 +779,13 @@ class TCPlanner:
                     opt = self._best_route(c)
                 finally:
                     self._virtual = True
+            if opt is None and self.grid.vbar(c) > self.reach + 1e-9:
+                # In O only by the reel's excess, which no route to it keeps: back to U, not a
+                # cell to retry from S (where there is no excess).
+                del self.open[c]
+                self.unreach[c] = None
+                self._emit(ev.Unreachable(c, self.grid.vbar(c), "cable_length"))
+                continue
             if opt is None:
                 self.deferred[c] = None
                 continue
@@ -1106,10 +1114,15 @@ class TCPlanner:
         def at(t: float) -> Point:
             return (start[0] + t * (end[0] - start[0]), start[1] + t * (end[1] - start[1]))
 
+        kept = self._excess_of(cab) > 0.0
+
         def length(t: float) -> float:  # as the limit counts it (`_excess_of`)
             c2 = cab.copy()
             c2.move_to(at(t))
-            return c2.length() - self._excess_of(c2)
+            x = self._excess_of(c2)
+            # A point where the cable no longer keeps the reel's anchors loses their excess: the
+            # length jumps; the stop stays before it.
+            return math.inf if kept and x == 0.0 else c2.length() - x
 
         lo, hi = 0.0, 1.0
         if length(lo) > self.limit + 1e-9:
@@ -1244,6 +1257,8 @@ class TCPlanner:
         within L of S, were out of reach by the model). Moves then count the limit on the model's
         length less the excess they are known to keep (`_excess_of`), and O reaches as much
         farther as the cable here has (in EXCESS_STEP_M steps). Taken at the next decision."""
+        if fix is not None and not all(map(math.isfinite, (fix.prefix, fix.sigma, fix.sigma_corner))):
+            fix = None
         self._fix = fix
 
     def _update_excess(self) -> None:
@@ -1254,34 +1269,8 @@ class TCPlanner:
             self._refresh_open()
 
     def _excess_of(self, cab: Cable) -> float:
-        """How much longer than the real cable model cable `cab` is known to be: zero unless it
-        wraps the fix's anchors a1..aj first.
-
-        The real cable then runs from S round the real corners to cj, `prefix` shorter than the
-        model's to aj, and on from cj no longer than the model's way from aj with its first leg
-        (to the model's next point q: a corner or the robot) started at cj instead. So the model
-        is longer by at least prefix + |aj q| - |cj q|, less three sigmas (cj's error counts as
-        much as it turns the direction from cj: between the robot then and q) and EXCESS_SLACK_M."""
-        fix = self._fix
-        if fix is None:
-            return 0.0
-        pts = cab.points()
-        k = len(fix.anchors)
-        if len(pts) < k + 2:
-            return 0.0
-        for a, b in zip(pts[1 : k + 1], fix.anchors, strict=True):
-            if abs(a[0] - b[0]) > 1e-6 or abs(a[1] - b[1]) > 1e-6:
-                return 0.0
-        q, c = pts[k + 1], fix.corner
-        dq, dr = math.dist(c, q), math.dist(c, fix.robot)
-        turn = 2.0
-        if dq > 0 and dr > 0:
-            turn = math.hypot(
-                (q[0] - c[0]) / dq - (fix.robot[0] - c[0]) / dr,
-                (q[1] - c[1]) / dq - (fix.robot[1] - c[1]) / dr,
-            )
-        sigma = fix.sigma + fix.sigma_corner * turn
-        return max(0.0, fix.prefix + math.dist(fix.anchors[-1], q) - dq - 3.0 * sigma - EXCESS_SLACK_M)
+        """How much longer than the real cable model cable `cab` is known to be (CableExcess.of)."""
+        return 0.0 if self._fix is None else self._fix.of(cab.points(), self.D, EXCESS_SLACK_M)
 
     def _excess_fn(self):
         return self._excess_of if self._fix is not None else None
@@ -1295,7 +1284,7 @@ class TCPlanner:
         """
         mark = len(self.events)
         self.cell = (0, 0)
-        self.plan, self.commit, self._then, self._stop = [], None, None, None
+        self.plan, self.commit, self._then, self._stop, self._fix = [], None, None, None, None
         self.pos = self._center((0, 0))
         self.cable = self._cable_over_known()
         self._cable_dirty = False
