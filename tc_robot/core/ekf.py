@@ -297,12 +297,7 @@ class Localizer:
         if keys != self._corners:
             prior_of = prior if callable(prior) else _isotropic(float(prior))
             self._retrack(keys, anchors[1:], prior_of)
-        x = self._ekf.x
-        pts = [(float(anchors[0][0]), float(anchors[0][1]))]
-        for j in range(len(keys)):
-            cx, cy = x[corner_slice(j)]
-            pts.append((float(cx), float(cy)))
-        return pts, 0.0
+        return [(float(anchors[0][0]), float(anchors[0][1])), *self.corner_points()], 0.0
 
     def keep_within_reach(self, anchor: Point, reach: float) -> float:
         """Hold the position within `reach` of `anchor`: however the cable runs from there, the

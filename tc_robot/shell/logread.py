@@ -273,14 +273,11 @@ def _read_indexed(path: str | Path, topics: list[str] | None) -> Iterator[LogMes
 
 def _chunk_messages(body: bytes) -> Iterator[tuple[int, int, bytes]]:
     """(channel id, log time, data) of every message record in a chunk record's body."""
-    _t0, _t1, usize, data = _chunk_records(body)
-    q, n = 0, len(data)
-    while q < n:
-        op, length = data[q], struct.unpack_from("<Q", data, q + 1)[0]
+    data = _chunk_records(body)[3]
+    for q, op, length in _inner_records(data):
         if op == _OP_MESSAGE:
             ch_id, _seq, log_time = struct.unpack_from("<HIQ", data, q + 9)
             yield ch_id, log_time, data[q + 9 + 22 : q + 9 + length]
-        q += 9 + length
 
 
 def _chunk_records(body: bytes) -> tuple[int, int, int, bytes]:
