@@ -505,6 +505,25 @@ def test_near_l_a_rising_reel_stops_the_way_the_model_calls_safe():
     assert ctl._limit_payout(2.0, (200, 200)) == (200, 200)
 
 
+def test_near_l_a_slow_creep_up_to_l_is_stopped_before_l():
+    # Random polygons 137: the robot drove on at 4-6 mm under L, the way the model said reels
+    # in, while a corner the map did not know made the cable creep longer, under the 5 mm rise
+    # the rule above waits for: the reel reached L (an over-tension event). Now a smoothed
+    # payout within PAYOUT_AT_L_M of L stops the motion under way, and only the other way goes.
+    ctl = _near_l_ctl()
+    x0, y0 = ctl.base
+    ctl.localizer.reset((x0 + 2.0, y0, math.pi), np.diag([1e-6, 1e-6, 1e-6]))  # forward reels in
+    ctl.state.wheels = (200, 200)
+    out, k = (200, 200), 0
+    for k in range(200):
+        ctl.state.payout_m = 2.0 - 0.0045 + 0.0001 * k
+        out = ctl._limit_payout(0.015 * k, (200, 200))
+        if out == (0, 0):
+            break
+    assert out == (0, 0) and ctl.state.payout_m < 2.0 - 0.001
+    assert ctl._limit_payout(0.015 * (k + 1), (-200, -200)) == (-200, -200)
+
+
 def test_a_move_held_at_l_for_long_stops_the_robot_instead_of_waiting_forever():
     # The plan wants the cell beyond (its model says the cable allows it), the reel says L: the
     # wheels stay stopped, and after PAYOUT_HOLD_S the run ends stopped, not parked for an hour.
@@ -757,6 +776,18 @@ def test_retracing_goes_round_a_step_that_keeps_bumping_but_never_round_an_obsta
     ctl2._retracing = True
     ctl2._retrace_bumps[((2, 1), (2, 0))] = 2
     assert ctl2._retreat_action().path == ((1, 1), (1, 0), (0, 0))
+    # A detour onto a trail cell that the trail then leaves by the detour's own last step is not
+    # driven out and back (cluttered seed 6 went (4, 11), (5, 11), (4, 11) so, bumping).
+    ctl3 = make_controller()
+    ctl3.planner.start()
+    for i in range(3):
+        for j in range(2):
+            ctl3.planner.grid.set_state((i, j), COVERED)
+    for c in ((0, 1), (1, 1), (2, 1), (2, 0), (1, 0)):
+        ctl3._set_cell(c)
+    ctl3._retracing = True
+    ctl3._retrace_bumps[((1, 0), (2, 0))] = 2
+    assert ctl3._retreat_action().path == ((1, 1), (0, 1), (0, 0))
 
 
 def test_a_move_held_at_l_away_from_s_retraces_the_way_out_instead_of_stopping():
@@ -775,6 +806,49 @@ def test_a_move_held_at_l_away_from_s_retraces_the_way_out_instead_of_stopping()
     assert 0.015 * k > PAYOUT_HOLD_S and ctl.state.phase == "backoff"
     assert ctl.state.aborting == "retracing the way out: held at L" and ctl.state.wheels == (0, 0)
     assert ctl._retreat_action().path == tuple((i, 0) for i in range(5, -1, -1))
+
+
+def _retrace_held_at_l(blocked: tuple[int, int] | None) -> Controller:
+    """Retracing from (5, 0) with the payout at L, over a trail that went out to (6, 0) round the
+    row above (or, with `blocked`, round an obstacle cell there): the trail's next step, east to
+    (6, 0), pays out and is held. Steps the controller for PAYOUT_HOLD_S and a little more."""
+    D = RunConfig().cell_size_m
+    ctl = make_controller(cable_length_m=5 * D)
+    ctl.planner.start()
+    top = 2 if blocked else 1
+    covered_but(ctl, range(0, 7), range(0, top + 1), lambda c: c == blocked)
+    for c in [(1, 0), (2, 0), (3, 0), (4, 0)] + [(4, j) for j in range(1, top + 1)]:
+        ctl._set_cell(c)
+    for c in [(5, top), (6, top)] + [(6, j) for j in range(top - 1, -1, -1)] + [(5, 0)]:
+        ctl._set_cell(c)
+    here = ctl._centre((5, 0))
+    ctl.localizer.reset((*here, 0.0), np.diag([1e-6, 1e-6, 1e-6]))
+    ctl.cable.move_to(here)
+    ctl.state.payout_m = 5 * D
+    ctl._start_retrace(0.0, "test", "the reel and the model disagree", 9)
+    ctl._next_action(0.0)
+    assert ctl.action.path[0] == (6, 0)
+    for k in range(1, 800):
+        ctl._move_step(0.015 * k)
+        if ctl.state.phase == "done" or ctl.action is not None and ctl.action.path[0] != (6, 0):
+            break
+    assert 0.015 * k > PAYOUT_HOLD_S
+    return ctl
+
+
+def test_retracing_a_step_held_at_l_is_cut_off_by_a_loop_over_covered_floor_only():
+    # Random polygons 137: the retrace home began at L in a cell the trail had reached round a
+    # loop out, so its next step paid out, was held, and the robot stopped there for a hand (89.6 %,
+    # not home). The loop encloses nothing but covered floor: cutting it off winds the cable the
+    # same, so the robot goes straight on home; round an obstacle it still stops.
+    ctl = _retrace_held_at_l(None)
+    assert ctl.action.path == ((4, 0), (3, 0), (2, 0), (1, 0), (0, 0))
+    assert ctl.state.phase == "moving" and ctl.state.aborting.startswith("retracing")
+    ev = [r[2] for r in ctl._records if r[0] == "/planner/event" and r[2]["kind"] == "retrace_detour"]
+    assert len(ev) == 1 and ev[0]["why"] == "is held at L" and ev[0]["cell"] == [5, 0]
+    ctl = _retrace_held_at_l((5, 1))
+    assert ctl.state.phase == "done" and ctl.state.wheels == (0, 0)
+    assert ctl.state.aborting == "held at L"
 
 
 def test_a_retreat_stuck_in_a_cell_retraces_the_way_in_before_giving_up():

@@ -509,7 +509,7 @@ def _covered_disc(grid, target):
     return ok
 
 
-@pytest.mark.parametrize(("seed", "kind"), [(31, "boxes"), (32, "polygons"), (33, "internal"), (34, "room")])
+@pytest.mark.parametrize(("seed", "kind"), [(31, "boxes"), (32, "polygons"), (33, "internal"), (37, "room")])
 def test_cut_corners_are_driven_over_covered_floor_only(seed, kind):
     # A leg past cut corners must keep the robot's whole disc over cells the planner has covered
     # (sampled along the leg, apart from the planner's own block test), and there must be such

@@ -288,7 +288,7 @@ def test_worlds_command_table_and_errors(capsys):
 BUNDLED_TABLE = {
     "small-room": (9, 6, 50, 50),
     "paper-fig4": (20, 14, 248, 235),
-    "paper-fig6": (20, 14, 247, 230),
+    "paper-fig6": (20, 14, 253, 242),
     "paper-experiment": (8, 8, 45, 45),
     "empty-room": (12, 10, 120, 109),
     "comb": (17, 10, 98, 73),

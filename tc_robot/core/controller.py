@@ -85,6 +85,9 @@ CORNER_BOX_SLACK_M = 0.01  # how far past a face seen a corner may be held (beyo
 CONTACT_SIGMA_M = 0.03  # a bump's contact point along the way it drove (the bumper arc)
 PAYOUT_HOLD_S = 10.0  # a move held at L this long: stop (the plan and the reel disagree)
 PAYOUT_RISE_M = 0.005  # near L, a payout this much above its least since: the motion pays out
+# Near L, a smoothed payout this close to L stops the motion under way whatever the model says: a
+# slow creep up to L (a corner the map does not know) stays under PAYOUT_RISE_M in the reel's noise.
+PAYOUT_AT_L_M = 0.003
 FUSE_MOVE_M = 0.01  # fuse a reel reading after this much motion ...
 FUSE_TURN_RAD = 0.03  # ... or this much turning ...
 FUSE_IDLE_S = 1.0  # ... or this long standing still
@@ -821,20 +824,7 @@ class Controller:
                 if self._retrace_detour(way):
                     way = self.trail.way_home(self.cell)
                     if t is not None:
-                        self._log(
-                            t,
-                            3,
-                            f"retracing: the step {self.cell} -> {nxt} keeps bumping; round it by {way[:4]}",
-                        )
-                        self._emit(
-                            t,
-                            "/planner/event",
-                            {
-                                "kind": "retrace_detour",
-                                "cell": list(self.cell),
-                                "via": [list(c) for c in way[:4]],
-                            },
-                        )
+                        self._detour_taken(t, nxt, way, "keeps bumping")
             if not way:
                 return None  # (not on the trail: _next_action says there is no way home)
             return Action("retreat", tuple(way), (0, 0))
@@ -848,11 +838,45 @@ class Controller:
         path = shortest_path(self.cell, (0, 0), lambda c: g.state(c) == COVERED)
         return None if not path else Action("retreat", tuple(path), (0, 0))
 
-    def _retrace_detour(self, way: list[Cell]) -> bool:
+    def _retrace_round_hold(self, t: float) -> bool:
+        """Retracing, the trail's next step is held at L: it pays out where the robot, on its way
+        out, stopped short of L (a reach-in's stop short of the cell's centre, or the estimate off
+        by a few cm). Go round it as round a step that keeps bumping (`_retrace_detour`: only by a
+        loop with the trail that encloses nothing but covered cells, so the cable unwinds the
+        same). False if there is no such way round."""
+        here = self.cell
+        way = self.trail.way_home(here)
+        if not way:
+            return False
+        self._retrace_bumps[(here, way[0])] = 2
+        if not self._retrace_detour(way, farthest=True):
+            return False
+        self._detour_taken(t, way[0], self.trail.way_home(here) or [], "is held at L")
+        self.motion.cancel()
+        self.action = None
+        self._path_cells = []
+        return True
+
+    def _detour_taken(self, t: float, nxt: Cell, via: list[Cell], why: str) -> None:
+        self._log(t, 3, f"retracing: the step {self.cell} -> {nxt} {why}; round it by {via[:4]}")
+        self._emit(
+            t,
+            "/planner/event",
+            {
+                "kind": "retrace_detour",
+                "cell": list(self.cell),
+                "via": [list(c) for c in via[:4]],
+                "why": why,
+            },
+        )
+
+    def _retrace_detour(self, way: list[Cell], *, farthest: bool = False) -> bool:
         """The trail's next step keeps bumping (an obstacle off the grid, the estimate a few cm off
         where it once passed): go round it through covered cells to a trail cell a few steps on,
         provided the loop the detour makes with the trail encloses no cell that is not covered
-        (then the cable, which lies along the trail, is unwound the same way)."""
+        (then the cable, which lies along the trail, is unwound the same way). The nearest such
+        cell, to stay by the trail; with `farthest`, the farthest (a step held at L is the start
+        of a loop out, which the detour should cut off whole)."""
         from tc_robot.core.geometry import point_in_polygon
 
         g = self.planner.grid
@@ -863,7 +887,8 @@ class Controller:
         def step_ok(a: Cell, b: Cell) -> bool:
             return self._retrace_bumps.get((a, b), 0) < 2 and self._retrace_bumps.get((b, a), 0) < 2
 
-        for k in range(1, min(len(way), 8)):
+        ks = range(1, min(len(way), 8))
+        for k in reversed(ks) if farthest else ks:
             goal = way[k]
             path = shortest_path(here, goal, lambda c: g.state(c) == COVERED, edge_ok=step_ok)
             if not path or len(path) > k + 4:
@@ -928,6 +953,9 @@ class Controller:
             elif t - self._payout_held_since > PAYOUT_HOLD_S:
                 # The plan keeps asking for cable the reel says is not there: the estimate or the
                 # cable model is off by more than the margins. Waiting changes nothing.
+                if self._retracing and self._retrace_round_hold(t):
+                    self._payout_held_since = None
+                    return self._wheels(t, (0, 0), "retrace detour") + self._next_action(t)
                 way = None if self._retracing else self.trail.way_home(self.cell)
                 if way:
                     # The real cable is longer than the model: caught on something the map does
@@ -987,12 +1015,14 @@ class Controller:
         )
         self._payout_near_min = min(self._payout_near_min, ema)
         last_v = 0.5 * (s.wheels[0] + s.wheels[1])  # what has been driving since the last frame
-        if ema > self._payout_near_min + PAYOUT_RISE_M and last_v != 0.0:
+        at_l = ema >= self.L - PAYOUT_AT_L_M and not self._paying_out_sign
+        if (ema > self._payout_near_min + PAYOUT_RISE_M or at_l) and last_v != 0.0:
             # The reel says the motion under way pays out, whatever the model says (the estimate
             # or the cable model is wrong): from here on only the opposite way is allowed.
             self._paying_out_sign = math.copysign(1.0, last_v)
             self._payout_near_min = ema
-            self._log(t, 3, f"payout {s.payout_m:.3f} m near L = {self.L} m and rising: that way is stopped")
+            how = "at L" if at_l else "rising"
+            self._log(t, 3, f"payout {s.payout_m:.3f} m near L = {self.L} m and {how}: that way is stopped")
         if self._paying_out_sign:  # the reel has spoken: it overrules the model
             blocked = v * self._paying_out_sign > 0.0 and wheels[0] * wheels[1] >= 0
             return (0, 0) if blocked else wheels

@@ -43,7 +43,9 @@ class Trail:
         """From `cell` (the trail's last), go home by `detour` (cell excluded, ending on the trail
         cell k + 1 steps back) instead of the k + 1 steps of the trail."""
         assert self.cells[-1] == cell and detour and self.cells[-k - 2] == detour[-1]
-        self.cells[len(self.cells) - k - 2 :] = [*detour[::-1], cell]
+        del self.cells[len(self.cells) - k - 1 :]
+        for c in [*detour[-2::-1], cell]:  # reduced as if driven: a detour may go back along it
+            self.visit(c)
 
     def __len__(self) -> int:
         return len(self.cells)

@@ -535,13 +535,18 @@ class TCPlanner:
         if len(comps) <= before:
             return
         # The corridor whose entry is nearest is continued: entering it costs the least, and the
-        # others are covered later from the split cell (LIFO: the nearest alternate first).
+        # others are covered later from the split cell (LIFO: the nearest alternate first). Of
+        # entries equally near, the one reaching farther out (higher lowest V̄) goes first and the
+        # one nearer S waits on the stack: the robot then finishes nearer S and the split cell,
+        # and the final retreat and the trips back to stacked corridors are shorter. (Nearer S
+        # first made the bundled worlds 1.5191 against 1.4886, with paper-fig6's old B1, and the
+        # random sets of bench coverage 1.4125 and 1.4219 against 1.395 and 1.4046.)
         dist = bfs(self.cell, self._covered, self._step_ok)
 
         def entry(comp: list[Cell]) -> tuple:
             best = min(self._steps_to(c, dist) for c in comp)
             vmin = min(self.grid.vbar(c) for c in comp)
-            return (best, vmin, comp[0])
+            return (best, -vmin, comp[0])
 
         ranked = sorted(comps, key=entry)
         stacked: list[int] = []
