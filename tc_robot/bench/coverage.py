@@ -45,7 +45,7 @@ def run(args) -> int:
     rows = []
     print(
         f"{'world':<22}{'n':>6}  "
-        + "".join(f"{p + ' cov':>11}{'l/nD':>7}{'ms':>7}" for p in PLANNERS)
+        + "".join(f"{p + ' cov':>14}{'l/nD':>7}{'ms':>7}" for p in PLANNERS)
         + f"{'tc/off':>8}{'tc/gr':>7}"
     )
     for world in world_list(args):
@@ -57,7 +57,7 @@ def run(args) -> int:
         line = f"{world.name:<22}{n:>6}  "
         for name in PLANNERS:
             rep, ms = res[name]
-            line += f"{100 * rep['coverage']:>10.1f}%{rep['ratio']:>7.3f}{ms:>7.0f}"
+            line += f"{100 * rep['coverage']:>13.1f}%{rep['ratio']:>7.3f}{ms:>7.0f}"
         tc_r = res["tc"][0]["ratio"]
         off_r = res["offline"][0]["ratio"]
         gr_r = res["greedy"][0]["ratio"]
