@@ -64,6 +64,9 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser(argv)
     args = parser.parse_args(argv)
+    from tc_robot.shell.allocator import keep_freed_memory
+
+    keep_freed_memory()
     module = importlib.import_module(args._module)
     return int(module.run(args) or 0)
 
