@@ -40,10 +40,6 @@ def potential_times_ms(size: int, repeat: int, seed: int = 0) -> list[float]:
     return times
 
 
-def potential_ms(size: int, repeat: int, seed: int = 0) -> float:
-    return min(potential_times_ms(size, repeat, seed))
-
-
 def run(args) -> int:
     from tc_robot.emulator.ideal import run_ideal
     from tc_robot.world import load_world
@@ -54,7 +50,7 @@ def run(args) -> int:
     out = {
         "decision_median_ms": statistics.median(ms),
         "decision_max_ms": max(ms),
-        "potential_100_ms": potential_ms(100, args.repeat),
+        "potential_100_ms": min(potential_times_ms(100, args.repeat)),
     }
     big = potential_times_ms(300, args.repeat)
     out["potential_300_ms"] = min(big)
